@@ -1,0 +1,1 @@
+"""grabtwin: digital twin of a diaphragm-wall hydraulic grab."""
