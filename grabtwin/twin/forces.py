@@ -1,0 +1,43 @@
+"""Force laws the URDF cannot express, applied by the twin on top of it.
+
+They are evaluated here, once per step, from the joint state any backend
+reports, and handed to the backend as plain joint efforts: the two engines
+therefore see the same springs, dampers and friction, to the last bit of the
+inputs they are given.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+# Coulomb friction is regularised with tanh over this slew rate: far below
+# any rate the machine moves at (a 90 deg slew in 20 s is ~0.08 rad/s) and
+# wide enough that an explicit step at 1-2 ms does not chatter around zero.
+FRICTION_SMOOTHING_RAD_S = 1e-3
+
+
+def rope_axial_force_n(stretch_m: float, rest_m: float, stiffness_n_m: float) -> float:
+    """Elastic force of the ropes on the stretch joint (tension pulls it shut).
+    ``rest_m`` is where the joint sits with the ropes unloaded: non-zero when
+    the winch has paid out or hauled in rope since the model was built."""
+    return -stiffness_n_m * (stretch_m - rest_m)
+
+
+def slew_resistance_nm(rate_rad_s: float, friction_nm: float, damping_nm_s: float) -> float:
+    """Slew-ring Coulomb friction and viscous damping, opposing the rate."""
+    return -friction_nm * math.tanh(rate_rad_s / FRICTION_SMOOTHING_RAD_S) - damping_nm_s * rate_rad_s
+
+
+# Bending is rotation about the joint's x and y; z is the rope's own axis.
+# Twist is left undamped: a rope segment's polar inertia is tiny (1e-3 kg m^2),
+# and a damper on it would be stiff enough to break an explicit step.
+_BENDING_AXES = np.array([1.0, 1.0, 0.0])
+
+
+def bending_damping_torques(omega: np.ndarray, damping_nm_s: float, mask: np.ndarray) -> np.ndarray:
+    """Damping between rope segments: opposes their relative bending rate.
+    ``omega`` is (n, 3) in each joint's child frame; ``mask`` (n,) selects the
+    inter-segment joints (not the sheave, not the hook)."""
+    return -damping_nm_s * omega * mask[:, None] * _BENDING_AXES

@@ -1,0 +1,63 @@
+"""Pressure equivalents of actuator efforts, through the drive data.
+
+Until the hydraulic FMUs replace them, the twin reports the pressures a drive
+would need to deliver the torque or force it applied. Each drive gives one
+load pressure; how it splits into the two chamber pressures is a modelling
+choice, stated here:
+
+* slew: p_a - p_b = 2 pi tau / (motors D i eta). A symmetric, critically
+  centred valve keeps p_a + p_b = p_s + p_t at steady state (Merritt,
+  *Hydraulic Control Systems*, 1967, sec. 5.2), so the two ports sit
+  symmetrically about the mean of supply and tank pressure.
+* luff: the cylinder force F = tau / r(luff) along the cylinder line; the
+  rod chamber is taken at tank pressure (the boom load always pushes on the
+  piston side in a DWHG) and the piston pressure carries the load:
+  p_piston = (F / n + p_t A_rod) / A_piston.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from grabtwin.io.datasheet import LuffDrive, SlewDrive
+
+
+def slew_pressures_pa(drive: SlewDrive, torque_nm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    dp = 2.0 * math.pi * np.asarray(torque_nm) / (
+        drive.motors * drive.motor_displacement_m3 * drive.gear_ratio * drive.mech_efficiency
+    )
+    mean = 0.5 * (drive.supply_pressure_pa + drive.tank_pressure_pa)
+    return mean + 0.5 * dp, mean - 0.5 * dp
+
+
+def piston_area_m2(drive: LuffDrive) -> float:
+    return 0.25 * math.pi * drive.piston_diameter_m**2
+
+
+def annulus_area_m2(drive: LuffDrive) -> float:
+    return 0.25 * math.pi * (drive.piston_diameter_m**2 - drive.rod_diameter_m**2)
+
+
+def cylinder_length_m(drive: LuffDrive, luff_rad):
+    """Base pin to rod pin, in the upper-carriage x-z plane (datasheet geometry)."""
+    px = drive.boom_attach_m * np.cos(luff_rad) - drive.base_x_m
+    pz = drive.boom_attach_m * np.sin(luff_rad) - drive.base_z_m
+    return np.hypot(px, pz)
+
+
+def luff_lever_arm_m(drive: LuffDrive, luff_rad):
+    """Moment arm of the cylinder force about the boom pivot: tau = F * r,
+    positive when pushing raises the boom."""
+    ax, az = drive.boom_attach_m * np.cos(luff_rad), drive.boom_attach_m * np.sin(luff_rad)
+    length = cylinder_length_m(drive, luff_rad)
+    ux, uz = (ax - drive.base_x_m) / length, (az - drive.base_z_m) / length
+    return ax * uz - az * ux
+
+
+def luff_pressures_pa(drive: LuffDrive, torque_nm, luff_rad) -> tuple[np.ndarray, np.ndarray]:
+    force = np.asarray(torque_nm) / luff_lever_arm_m(drive, luff_rad)
+    p_rod = np.full_like(force, drive.tank_pressure_pa, dtype=float)
+    p_piston = (force / drive.cylinders + p_rod * annulus_area_m2(drive)) / piston_area_m2(drive)
+    return p_piston, p_rod
