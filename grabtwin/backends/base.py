@@ -120,8 +120,19 @@ class Backend(abc.ABC):
         return False
 
 
-def check_finite(backend_name: str, state: JointState, limit: float = 1e6) -> None:
-    for label, arr in (("position", state.q), ("velocity", state.qd), ("angular velocity", state.omega)):
+# Nothing on a grab moves at 1000 rad/s or m/s; a state beyond these bounds
+# is a diverged step, including one that PyBullet's velocity clamp (set far
+# above them, at 1e6) would otherwise hold finite and plausible-looking.
+MAX_POSITION = 1e6
+MAX_VELOCITY = 1e3
+
+
+def check_finite(backend_name: str, state: JointState) -> None:
+    for label, arr, limit in (
+        ("position", state.q, MAX_POSITION),
+        ("velocity", state.qd, MAX_VELOCITY),
+        ("angular velocity", state.omega, MAX_VELOCITY),
+    ):
         if not np.all(np.isfinite(arr)) or np.any(np.abs(arr) > limit):
             raise SimulationDiverged(
                 f"{backend_name}: joint {label} diverged (max |x| = {np.nanmax(np.abs(arr)):.3g}); "

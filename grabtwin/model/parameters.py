@@ -15,12 +15,17 @@ from dataclasses import dataclass
 
 from grabtwin.io.datasheet import Datasheet
 
-# Chosen by the convergence study in docs/rope-segments.md
-# (benchmarks/rope_convergence.py): with 4 segments the fundamental swing
-# frequency is within 1e-5 relative of the continuum rope, and the second
-# (grab rocking) mode within 1e-4, for cable lengths 2-50 m on the sample
-# machine; more segments only add stiff, irrelevant string modes and cost.
-DEFAULT_SEGMENTS = 4
+# Default discretisation, from the convergence study in the README ("Rope
+# segments", benchmarks/rope_convergence.py): against the continuum heavy
+# rope, the fundamental swing mode is converged (1e-4 relative) with a single
+# segment at every length; the second (grab-rocking) mode needs segments no
+# longer than ~12.5 m to stay within 2e-4. More segments add only stiff string
+# modes (tens of Hz) that cost time and force smaller steps on short ropes.
+MAX_SEGMENT_LENGTH_M = 12.5
+
+
+def default_segments(cable_length_m: float) -> int:
+    return max(1, math.ceil(cable_length_m / MAX_SEGMENT_LENGTH_M - 1e-9))
 
 # Bending damping is a property of the discretised rope, not of the
 # datasheet: it damps the rope's own string modes (tens of Hz) which carry
@@ -35,11 +40,11 @@ DEFAULT_BENDING_DAMPING_RATIO = 0.02
 class ModelOptions:
     """Numerical choices of the rope discretisation (not machine data)."""
 
-    segments: int = DEFAULT_SEGMENTS
+    segments: int | None = None  # None: default_segments(cable length)
     bending_damping_ratio: float = DEFAULT_BENDING_DAMPING_RATIO
 
     def __post_init__(self) -> None:
-        if not isinstance(self.segments, int) or self.segments < 1:
+        if self.segments is not None and (not isinstance(self.segments, int) or self.segments < 1):
             raise ValueError(f"segments: must be an integer >= 1 (got {self.segments!r})")
         if not (self.bending_damping_ratio >= 0.0 and math.isfinite(self.bending_damping_ratio)):
             raise ValueError(
@@ -163,7 +168,7 @@ def mechanical_model(
     # The rod lies along the boom's x axis: its axial moment is about x.
     boom = Body(b.mass_kg, (b.com_from_pivot_m, 0.0, 0.0), Inertia(rod.izz, rod.ixx, rod.ixx))
 
-    n = options.segments
+    n = options.segments or default_segments(cable_length_m)
     seg_len = cable_length_m / n
     seg_mass = cab.ropes * cab.linear_density_kg_m * seg_len
     # Bundle radius: the ropes' metal cross-section as one round rope.
@@ -234,19 +239,17 @@ def static_luff_torque_nm(model: MechanicalModel, luff_rad: float) -> float:
 
 
 def slew_inertia_about_axis_kg_m2(model: MechanicalModel, luff_rad: float) -> float:
-    """Carriage + boom + hanging mass (as if rigid) about the slew axis; used
-    to scale the tracking controller, not in the dynamics."""
+    """Carriage and boom about the slew axis, without the hanging ropes and
+    grab: the inertia the slew drive sees above the swing frequencies, where
+    the grab hangs decoupled on its ropes. Scales the controllers; it is the
+    smallest inertia the joint can present, so gains derived from it are the
+    ones that bound the explicit step's stability."""
     r_com = model.pivot_radius_m + model.boom.com_m[0] * math.cos(luff_rad)
-    r_tip, _ = tip_position_m(model, luff_rad)
     boom_about_com = model.boom.inertia.iyy * math.cos(luff_rad) ** 2
-    return (
-        model.upper_carriage.inertia.izz
-        + boom_about_com + model.boom.mass_kg * r_com**2
-        + hanging_mass_kg(model) * r_tip**2
-    )
+    return model.upper_carriage.inertia.izz + boom_about_com + model.boom.mass_kg * r_com**2
 
 
 def luff_inertia_about_pivot_kg_m2(model: MechanicalModel) -> float:
-    """Boom about its pivot plus the hanging mass at the tip (as if rigid)."""
+    """The boom about its pivot, without the hanging mass (see above)."""
     b = model.boom
-    return b.inertia.iyy + b.mass_kg * b.com_m[0] ** 2 + hanging_mass_kg(model) * model.boom_length_m**2
+    return b.inertia.iyy + b.mass_kg * b.com_m[0] ** 2

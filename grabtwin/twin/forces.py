@@ -36,8 +36,9 @@ def slew_resistance_nm(rate_rad_s: float, friction_nm: float, damping_nm_s: floa
 _BENDING_AXES = np.array([1.0, 1.0, 0.0])
 
 
-def bending_damping_torques(omega: np.ndarray, damping_nm_s: float, mask: np.ndarray) -> np.ndarray:
-    """Damping between rope segments: opposes their relative bending rate.
-    ``omega`` is (n, 3) in each joint's child frame; ``mask`` (n,) selects the
-    inter-segment joints (not the sheave, not the hook)."""
-    return -damping_nm_s * omega * mask[:, None] * _BENDING_AXES
+def bending_damping_matrix(damping_nm_s: float, mask: np.ndarray) -> np.ndarray:
+    """(n, 3) coefficients C such that the damping torques are C * omega
+    (``omega`` (n, 3) in each joint's child frame); ``mask`` (n,) selects the
+    inter-segment joints (not the sheave, not the hook). Precomputed once, so
+    the per-step cost is one multiplication."""
+    return -damping_nm_s * mask[:, None] * _BENDING_AXES[None, :]

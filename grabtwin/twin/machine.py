@@ -103,8 +103,10 @@ class Twin:
         self.i_stretch = layout.scalar_index(STRETCH)
         rope = rope_joint_names(self.model)
         # Bending damping acts between segments: rope_1 .. rope_{N-1}.
-        self._bend_mask = np.array([1.0 if n in rope[1:] else 0.0 for n in layout.spherical])
-        self._bending = self.model.bending_damping_nm_s > 0.0 and self._bend_mask.any()
+        mask = np.array([1.0 if n in rope[1:] else 0.0 for n in layout.spherical])
+        self._bending = self.model.bending_damping_nm_s > 0.0 and bool(mask.any())
+        self._bend_coef = forces.bending_damping_matrix(self.model.bending_damping_nm_s, mask)
+        self._bend_torque = np.zeros_like(self._bend_coef)
         self._efforts = np.zeros(len(layout.scalar))
         self.stretch_rest_m = 0.0
         self.stiffness_n_m = self.model.axial_stiffness_n_m
@@ -148,7 +150,8 @@ class Twin:
             state.q[self.i_stretch], self.stretch_rest_m, self.stiffness_n_m
         )
         if self._bending:
-            self.backend.apply(e, forces.bending_damping_torques(state.omega, m.bending_damping_nm_s, self._bend_mask))
+            np.multiply(self._bend_coef, state.omega, out=self._bend_torque)
+            self.backend.apply(e, self._bend_torque)
         else:
             self.backend.apply(e)
         self.backend.step()

@@ -76,6 +76,8 @@ def _massless_modes(model: HangingGrab) -> list[float]:
     """Double pendulum: massless rope of length L, compound body (c, I)."""
     g, L = model.gravity_m_s2, model.rope_length_m
     M, c, I = model.grab_mass_kg, model.com_below_attachment_m, model.grab_inertia_kg_m2
+    if I == 0.0:  # a point mass: rope and grab swing as one simple pendulum
+        return [math.sqrt(g / (L + c)) / (2.0 * math.pi)]
     # Linearised equations in (theta rope, phi body); eigenvalues of K w.r.t. Mass.
     mass = np.array([[M * L * L, M * L * c], [M * L * c, M * c * c + I]])
     stiff = np.array([[M * g * L, 0.0], [0.0, M * g * c]])

@@ -64,6 +64,7 @@ class MujocoBackend(Backend):
         self._last_scalar = np.zeros(len(scalar))
         self._last_spherical = np.zeros((len(spherical), 3))
         self._warnings = self._warning_count()
+        self._qfrc = self.data.qfrc_applied  # a view: writes go straight to MuJoCo
         mujoco.mj_forward(m, self.data)
 
     def _check_model(self) -> None:
@@ -118,12 +119,12 @@ class MujocoBackend(Backend):
         return self.data.xipos[b].copy(), quat
 
     def apply(self, scalar_efforts, spherical_torques=None):
-        d = self.data
-        d.qfrc_applied[self._sv] = scalar_efforts
-        self._last_scalar = np.array(scalar_efforts, dtype=float)
+        qfrc = self._qfrc
+        qfrc[self._sv] = scalar_efforts
+        self._last_scalar[:] = scalar_efforts
         if spherical_torques is not None:
-            d.qfrc_applied[self._bv] = np.ravel(spherical_torques)
-            self._last_spherical = np.array(spherical_torques, dtype=float).reshape(-1, 3)
+            self._last_spherical[:] = spherical_torques
+            qfrc[self._bv] = self._last_spherical.reshape(-1)
 
     def step(self, n=1):
         mujoco.mj_step(self.model, self.data, nstep=n)

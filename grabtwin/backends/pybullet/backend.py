@@ -17,10 +17,44 @@ exactly the ``apply``/``step`` contract.
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
+import os
+import sys
 from pathlib import Path
 
 import numpy as np
-import pybullet as pb
+
+
+_LIBC = ctypes.CDLL(None)
+
+
+@contextlib.contextmanager
+def _quiet_stdout():
+    """PyBullet's C core prints its build time on import and URDF parser
+    notes on load straight to file descriptors 1 and 2; a CLI whose stdout is
+    its result and whose stderr is one error line must not carry them."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = [os.dup(1), os.dup(2)]
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 1)
+            os.dup2(null.fileno(), 2)
+            try:
+                yield
+            finally:
+                # C stdio buffers what it printed; flush it into /dev/null.
+                _LIBC.fflush(None)
+    finally:
+        os.dup2(saved[0], 1)
+        os.dup2(saved[1], 2)
+        os.close(saved[0])
+        os.close(saved[1])
+
+
+with _quiet_stdout():
+    import pybullet as pb
 
 from grabtwin.backends.base import Backend, JointLayout, JointState, check_finite
 
@@ -35,10 +69,11 @@ class PybulletBackend(Backend):
         try:
             pb.setPhysicsEngineParameter(fixedTimeStep=self.timestep_s, numSubSteps=0, physicsClientId=c)
             pb.setGravity(0.0, 0.0, -self.gravity_m_s2, physicsClientId=c)
-            self._r = pb.loadURDF(
-                str(self.urdf_path), useFixedBase=True,
-                flags=pb.URDF_USE_INERTIA_FROM_FILE, physicsClientId=c,
-            )
+            with _quiet_stdout():
+                self._r = pb.loadURDF(
+                    str(self.urdf_path), useFixedBase=True,
+                    flags=pb.URDF_USE_INERTIA_FROM_FILE, physicsClientId=c,
+                )
         except pb.error as exc:
             pb.disconnect(c)
             raise ValueError(f"{self.urdf_path}: PyBullet could not load the URDF: {exc}") from exc
