@@ -21,6 +21,7 @@ preallocated numpy arrays and make a handful of calls into the engine.
 from __future__ import annotations
 
 import abc
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -45,9 +46,9 @@ class JointLayout:
 
 @dataclass(frozen=True)
 class JointState:
-    q: np.ndarray  # scalar joint positions
-    qd: np.ndarray  # scalar joint velocities
-    omega: np.ndarray  # (n_spherical, 3) angular velocities
+    q: Sequence[float]  # scalar joint positions (layout.scalar order)
+    qd: Sequence[float]  # scalar joint velocities
+    omega: np.ndarray  # (n_spherical, 3) angular velocities; zeros if not read
 
 
 def effort_for_target(q, qd, q_target, qd_target, kp, kd):
@@ -82,7 +83,9 @@ class Backend(abc.ABC):
         spherical joints are set to zero)."""
 
     @abc.abstractmethod
-    def read(self) -> JointState: ...
+    def read(self, spherical: bool = True) -> JointState:
+        """Joint state now; ``spherical=False`` skips the spherical joints'
+        velocities (zeros) where the caller has no use for them."""
 
     @abc.abstractmethod
     def spherical_quaternions(self) -> np.ndarray:
@@ -103,7 +106,7 @@ class Backend(abc.ABC):
 
     def applied_efforts(self) -> tuple[np.ndarray, np.ndarray]:
         """The scalar efforts and spherical torques of the last ``apply``."""
-        return self._last_scalar.copy(), self._last_spherical.copy()
+        return np.array(self._last_scalar, dtype=float), np.array(self._last_spherical, dtype=float).reshape(-1, 3)
 
     @abc.abstractmethod
     def check(self) -> None:
@@ -133,6 +136,7 @@ def check_finite(backend_name: str, state: JointState) -> None:
         ("velocity", state.qd, MAX_VELOCITY),
         ("angular velocity", state.omega, MAX_VELOCITY),
     ):
+        arr = np.asarray(arr, dtype=float)
         if not np.all(np.isfinite(arr)) or np.any(np.abs(arr) > limit):
             raise SimulationDiverged(
                 f"{backend_name}: joint {label} diverged (max |x| = {np.nanmax(np.abs(arr)):.3g}); "

@@ -136,7 +136,8 @@ class Twin:
 
     # -- stepping ------------------------------------------------------------
     def read(self) -> JointState:
-        return self.backend.read()
+        # Spherical velocities only feed the bending damper.
+        return self.backend.read(spherical=self._bending)
 
     def step(self, state: JointState, slew_effort: float, luff_effort: float) -> None:
         """One timestep with the drives' efforts; passive forces added here."""

@@ -62,6 +62,7 @@ class MujocoBackend(Backend):
         self._bv = (bv[:, None] + np.arange(3)[None, :]).ravel() if len(bv) else bv
         self._bq4 = (self._bq[:, None] + np.arange(4)[None, :]).ravel() if len(self._bq) else self._bq
         self._last_scalar = np.zeros(len(scalar))
+        self._no_omega = np.zeros((len(spherical), 3))
         self._last_spherical = np.zeros((len(spherical), 3))
         self._warnings = self._warning_count()
         self._qfrc = self.data.qfrc_applied  # a view: writes go straight to MuJoCo
@@ -105,9 +106,10 @@ class MujocoBackend(Backend):
         d.qvel[self._bv] = 0.0
         mujoco.mj_forward(self.model, d)
 
-    def read(self) -> JointState:
+    def read(self, spherical: bool = True) -> JointState:
         d = self.data
-        return JointState(d.qpos[self._sq], d.qvel[self._sv], d.qvel[self._bv].reshape(-1, 3))
+        omega = d.qvel[self._bv].reshape(-1, 3) if spherical else self._no_omega
+        return JointState(d.qpos[self._sq].tolist(), d.qvel[self._sv].tolist(), omega)
 
     def spherical_quaternions(self) -> np.ndarray:
         return self.data.qpos[self._bq4].reshape(-1, 4).copy()

@@ -110,7 +110,7 @@ class PybulletBackend(Backend):
             )
         self._last_scalar = np.zeros(len(scalar))
         self._last_spherical = np.zeros((len(spherical), 3))
-        self._zero_sph = [[0.0, 0.0, 0.0]] * len(self._bi)
+        self._no_omega = np.zeros((len(self._bi), 3))
 
     def set_state(self, q, qd=None, quats=None):
         c, r = self._c, self._r
@@ -127,16 +127,17 @@ class PybulletBackend(Backend):
             pos = pb.getJointStateMultiDof(r, j, physicsClientId=c)[0]
             pb.resetJointStateMultiDof(r, j, pos, [0.0, 0.0, 0.0], physicsClientId=c)
 
-    def read(self) -> JointState:
+    def read(self, spherical: bool = True) -> JointState:
         c, r = self._c, self._r
         ss = pb.getJointStates(r, self._si, physicsClientId=c)
-        q = np.array([s[0] for s in ss])
-        qd = np.array([s[1] for s in ss])
-        if self._bi:
-            bs = pb.getJointStatesMultiDof(r, self._bi, physicsClientId=c)
-            omega = np.array([s[1] for s in bs])
+        # Plain lists: the hot loop indexes a few floats, and building numpy
+        # arrays here would cost more than the engine's own step.
+        q = [s[0] for s in ss]
+        qd = [s[1] for s in ss]
+        if spherical and self._bi:
+            omega = np.array([s[1] for s in pb.getJointStatesMultiDof(r, self._bi, physicsClientId=c)])
         else:
-            omega = np.zeros((0, 3))
+            omega = self._no_omega
         return JointState(q, qd, omega)
 
     def spherical_quaternions(self):
@@ -154,15 +155,15 @@ class PybulletBackend(Backend):
 
     def apply(self, scalar_efforts, spherical_torques=None):
         c, r = self._c, self._r
-        efforts = [float(e) for e in scalar_efforts]
+        efforts = scalar_efforts.tolist() if isinstance(scalar_efforts, np.ndarray) else list(scalar_efforts)
         pb.setJointMotorControlArray(r, self._si, pb.TORQUE_CONTROL, forces=efforts, physicsClientId=c)
-        self._last_scalar = np.array(efforts)
+        self._last_scalar = efforts
         if spherical_torques is not None:
-            torques = np.asarray(spherical_torques, dtype=float).reshape(-1, 3)
+            torques = np.asarray(spherical_torques, dtype=float).reshape(-1, 3).tolist()
             pb.setJointMotorControlMultiDofArray(
-                r, self._bi, pb.TORQUE_CONTROL, forces=torques.tolist(), physicsClientId=c
+                r, self._bi, pb.TORQUE_CONTROL, forces=torques, physicsClientId=c
             )
-            self._last_spherical = torques.copy()
+            self._last_spherical = torques
 
     def step(self, n=1):
         # TORQUE_CONTROL efforts are consumed by each stepSimulation; re-apply
@@ -170,7 +171,7 @@ class PybulletBackend(Backend):
         c = self._c
         pb.stepSimulation(physicsClientId=c)
         for _ in range(n - 1):
-            self.apply(self._last_scalar, self._last_spherical if self._bi else None)
+            self.apply(self._last_scalar, self._last_spherical if len(self._bi) else None)
             pb.stepSimulation(physicsClientId=c)
 
     def check(self):
