@@ -19,8 +19,9 @@ from grabtwin.io.datasheet import Datasheet
 # segments", benchmarks/rope_convergence.py): against the continuum heavy
 # rope, the fundamental swing mode is converged (1e-4 relative) with a single
 # segment at every length; the second (grab-rocking) mode needs segments no
-# longer than ~12.5 m to stay within 2e-4. More segments add only stiff string
-# modes (tens of Hz) that cost time and force smaller steps on short ropes.
+# longer than ~12.5 m to stay within 2e-4 up to 50 m and 5e-4 at 100 m. More
+# segments add only stiff string modes (tens of Hz) that cost time and force
+# smaller steps on short ropes.
 MAX_SEGMENT_LENGTH_M = 12.5
 
 

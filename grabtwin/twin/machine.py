@@ -54,17 +54,19 @@ def _quat_mul(a, b):
 
 def max_stable_timestep_s(model: MechanicalModel) -> float:
     """Largest timestep for which the stiffest mode of the discretised model
-    stays well inside the stability limit of the engines' semi-implicit Euler
-    (omega dt < 2; we keep omega dt <= 1 for accuracy margin). The stiffest
-    modes are the rope segments' string modes under the grab's weight and the
-    grab bouncing on the ropes' axial stiffness."""
-    g = model.gravity_m_s2
-    tension = model.grab.mass_kg * g
-    omega_string = math.sqrt(2.0 * tension / (model.segment.mass_kg * model.segment_length_m))
-    # The lower half-segment rides with the grab axially (the hook joint is
-    # inextensible), so the axial mode is the grab on the ropes' stiffness.
+    stays inside the stability limit of the engines' semi-implicit Euler
+    (omega dt < 2), with a factor 2 margin (omega dt <= 1).
+
+    The stiffest modes are a rope segment rocking about its middle under the
+    grab's weight, omega^2 = T l / (m l^2 / 12) = 12 T / (m l) (a rigid rod
+    with both ends pulled back by the tension), and the grab bouncing on the
+    ropes' axial stiffness. The lower half-segment rides with the grab
+    axially (the hook joint is inextensible), so the axial mode is the
+    grab's on the ropes' stiffness."""
+    tension = model.grab.mass_kg * model.gravity_m_s2
+    omega_rock = math.sqrt(12.0 * tension / (model.segment.mass_kg * model.segment_length_m))
     omega_axial = math.sqrt(model.axial_stiffness_n_m / model.grab.mass_kg)
-    return 1.0 / max(omega_string, omega_axial)
+    return 1.0 / max(omega_rock, omega_axial)
 
 
 class Twin:

@@ -21,7 +21,8 @@ import math
 
 import numpy as np
 
-from grabtwin.io.datasheet import LuffDrive, SlewDrive
+from grabtwin.io.datasheet import Datasheet, LuffDrive, SlewDrive
+from grabtwin.model.luff_geometry import lever_arm_m
 
 
 def slew_pressures_pa(drive: SlewDrive, torque_nm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -40,24 +41,9 @@ def annulus_area_m2(drive: LuffDrive) -> float:
     return 0.25 * math.pi * (drive.piston_diameter_m**2 - drive.rod_diameter_m**2)
 
 
-def cylinder_length_m(drive: LuffDrive, luff_rad):
-    """Base pin to rod pin, in the upper-carriage x-z plane (datasheet geometry)."""
-    px = drive.boom_attach_m * np.cos(luff_rad) - drive.base_x_m
-    pz = drive.boom_attach_m * np.sin(luff_rad) - drive.base_z_m
-    return np.hypot(px, pz)
-
-
-def luff_lever_arm_m(drive: LuffDrive, luff_rad):
-    """Moment arm of the cylinder force about the boom pivot: tau = F * r,
-    positive when pushing raises the boom."""
-    ax, az = drive.boom_attach_m * np.cos(luff_rad), drive.boom_attach_m * np.sin(luff_rad)
-    length = cylinder_length_m(drive, luff_rad)
-    ux, uz = (ax - drive.base_x_m) / length, (az - drive.base_z_m) / length
-    return ax * uz - az * ux
-
-
-def luff_pressures_pa(drive: LuffDrive, torque_nm, luff_rad) -> tuple[np.ndarray, np.ndarray]:
-    force = np.asarray(torque_nm) / luff_lever_arm_m(drive, luff_rad)
+def luff_pressures_pa(ds: Datasheet, torque_nm, luff_rad) -> tuple[np.ndarray, np.ndarray]:
+    drive = ds.luff_drive
+    force = np.asarray(torque_nm) / lever_arm_m(ds, luff_rad)
     p_rod = np.full_like(force, drive.tank_pressure_pa, dtype=float)
     p_piston = (force / drive.cylinders + p_rod * annulus_area_m2(drive)) / piston_area_m2(drive)
     return p_piston, p_rod

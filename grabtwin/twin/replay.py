@@ -138,7 +138,7 @@ def replay(datasheet: Datasheet, log: MachineLog, options: ReplayOptions = Repla
     # Rope paid out by the winch, as a winch encoder reports it.
     out["cable_rate"] = np.gradient(out["cable_length"], t_log) if hoisting else np.zeros(n)
     p_a, p_b = slew_pressures_pa(datasheet.slew_drive, out["slew_torque"])
-    p_piston, p_rod = luff_pressures_pa(datasheet.luff_drive, out["luff_torque"], out["luff_angle"])
+    p_piston, p_rod = luff_pressures_pa(datasheet, out["luff_torque"], out["luff_angle"])
     columns = {"time": t_log.copy(), **out,
                "p_slew_a": p_a, "p_slew_b": p_b, "p_luff_piston": p_piston, "p_luff_rod": p_rod}
     return ReplayResult(
