@@ -53,3 +53,23 @@ def lever_arm_m(ds: Datasheet, luff_rad):
     stroke_rate = lever_arm_m * luff_rate (power balance)."""
     px, pz, ux, uz, _ = _rod_pin_and_axis(ds, luff_rad)
     return px * uz - pz * ux
+
+
+class LuffKinematics:
+    """Scalar stroke and lever arm for the simulation's per-step path, where
+    numpy's per-call overhead on single floats would cost more than the
+    physics step. Same formulas as above, with math on floats."""
+
+    __slots__ = ("_a", "_bx", "_bz", "_l0")
+
+    def __init__(self, ds: Datasheet):
+        ld = ds.luff_drive
+        self._a, self._bx, self._bz = ld.boom_attach_m, ld.base_x_m, ld.base_z_m
+        self._l0 = float(cylinder_length_m(ds, math.radians(ds.boom.luff_min_deg)))
+
+    def __call__(self, luff_rad: float) -> tuple[float, float]:
+        """(stroke [m], lever arm [m]) at this luff angle."""
+        px, pz = self._a * math.cos(luff_rad), self._a * math.sin(luff_rad)
+        dx, dz = px - self._bx, pz - self._bz
+        length = math.hypot(dx, dz)
+        return length - self._l0, (px * dz - pz * dx) / length

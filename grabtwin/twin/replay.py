@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 import time as _time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 from scipy import signal
@@ -32,9 +33,12 @@ from grabtwin.model.parameters import (
     slew_inertia_about_axis_kg_m2,
     static_luff_torque_nm,
 )
+from grabtwin.model.luff_geometry import lever_arm_m
+from grabtwin.model.parameters import MechanicalModel
 from grabtwin.twin.controller import Pid, pole_placement_gains
+from grabtwin.twin.drives import HYDRAULICS, FmuMappings, LuffFmuDrive, SlewFmuDrive, TorqueDrive
 from grabtwin.twin.machine import Twin
-from grabtwin.twin.pressures import luff_pressures_pa, slew_pressures_pa
+from grabtwin.twin.pressures import annulus_area_m2, luff_pressures_pa, piston_area_m2, slew_pressures_pa
 
 
 @dataclass(frozen=True)
@@ -43,6 +47,13 @@ class ReplayOptions:
     timestep_s: float = 2e-3
     model: ModelOptions = field(default_factory=ModelOptions)
     tracking_bandwidth_hz: float = 1.0
+    hydraulics: str = "none"  # none | slew | full: which drives are FMUs
+    fmus: FmuMappings = field(default_factory=FmuMappings)
+    fmu_cache_dir: Path | None = None
+
+    def __post_init__(self) -> None:
+        if self.hydraulics not in HYDRAULICS:
+            raise ValueError(f"hydraulics: {self.hydraulics!r} is not one of {', '.join(HYDRAULICS)}")
 
 
 @dataclass(frozen=True)
@@ -94,8 +105,9 @@ def replay(datasheet: Datasheet, log: MachineLog, options: ReplayOptions = Repla
 
     n = len(t_log)
     out = {name: np.empty(n) for name in (
-        "slew_angle", "slew_rate", "luff_angle", "luff_rate", "cable_length", "cable_rate",
+        "slew_angle", "slew_rate", "luff_angle", "luff_rate", "cable_length",
         "slew_torque", "luff_torque", "grab_x", "grab_y", "grab_z",
+        "valve_slew", "valve_luff", "p_slew_a", "p_slew_b", "p_luff_piston", "p_luff_rod",
     )}
 
     with Twin(
@@ -104,44 +116,98 @@ def replay(datasheet: Datasheet, log: MachineLog, options: ReplayOptions = Repla
         model = twin.model
         twin.place(float(slew_ref[0]), float(luff_ref[0]),
                    slew_rate=float(slew_rate_ref[0]), luff_rate=float(luff_rate_ref[0]))
-        bw = options.tracking_bandwidth_hz
-        slew_pid = Pid(pole_placement_gains(slew_inertia_about_axis_kg_m2(model, luff_ref[0]), bw), dt)
-        luff_pid = Pid(
-            pole_placement_gains(luff_inertia_about_pivot_kg_m2(model), bw), dt,
-            initial_effort=static_luff_torque_nm(model, float(luff_ref[0])),
-        )
-        i_slew, i_luff = twin.i_slew, twin.i_luff
-        check = twin.backend.check
-        k = 0
-        start = _time.perf_counter()
-        for i in range(n_steps):
-            state = twin.read()
-            q, qd = state.q, state.qd
-            tau_slew = slew_pid(q[i_slew], qd[i_slew], slew_ref[i], slew_rate_ref[i])
-            tau_luff = luff_pid(q[i_luff], qd[i_luff], luff_ref[i], luff_rate_ref[i])
-            while k < n and sample_step[k] == i:
-                # The state before this step is the state at t_grid[i].
-                out["slew_angle"][k], out["slew_rate"][k] = q[i_slew], qd[i_slew]
-                out["luff_angle"][k], out["luff_rate"][k] = q[i_luff], qd[i_luff]
-                out["cable_length"][k] = cable_ref[i]
-                out["slew_torque"][k], out["luff_torque"][k] = tau_slew, tau_luff
-                out["grab_x"][k], out["grab_y"][k], out["grab_z"][k] = twin.grab_com()
-                if k % 10 == 0:
-                    check()
-                k += 1
-            if hoisting:
-                twin.set_paid_out_length(cable_ref[i])
-            twin.step(state, tau_slew, tau_luff)
-        wall = _time.perf_counter() - start
-        check()
+        slew_drive, luff_drive = _open_drives(datasheet, log, model, options, float(luff_ref[0]), t_grid[0])
+        try:
+            i_slew, i_luff = twin.i_slew, twin.i_luff
+            check = twin.backend.check
+            k = 0
+            start = _time.perf_counter()
+            for i in range(n_steps):
+                state = twin.read()
+                q, qd = state.q, state.qd
+                t = t_grid[i]
+                tau_slew = slew_drive(t, q[i_slew], qd[i_slew], slew_ref[i], slew_rate_ref[i])
+                tau_luff = luff_drive(t, q[i_luff], qd[i_luff], luff_ref[i], luff_rate_ref[i])
+                while k < n and sample_step[k] == i:
+                    # The state before this step is the state at t_grid[i].
+                    out["slew_angle"][k], out["slew_rate"][k] = q[i_slew], qd[i_slew]
+                    out["luff_angle"][k], out["luff_rate"][k] = q[i_luff], qd[i_luff]
+                    out["cable_length"][k] = cable_ref[i]
+                    out["slew_torque"][k], out["luff_torque"][k] = tau_slew, tau_luff
+                    out["grab_x"][k], out["grab_y"][k], out["grab_z"][k] = twin.grab_com()
+                    out["valve_slew"][k], out["valve_luff"][k] = slew_drive.valve, luff_drive.valve
+                    for name, value in slew_drive.pressures.items():
+                        out[name][k] = value
+                    for name, value in luff_drive.pressures.items():
+                        out[name][k] = value
+                    if k % 10 == 0:
+                        check()
+                    k += 1
+                if hoisting:
+                    twin.set_paid_out_length(cable_ref[i])
+                twin.step(state, tau_slew, tau_luff)
+            wall = _time.perf_counter() - start
+            check()
+        finally:
+            slew_drive.close()
+            luff_drive.close()
 
     # Rope paid out by the winch, as a winch encoder reports it.
     out["cable_rate"] = np.gradient(out["cable_length"], t_log) if hoisting else np.zeros(n)
-    p_a, p_b = slew_pressures_pa(datasheet.slew_drive, out["slew_torque"])
-    p_piston, p_rod = luff_pressures_pa(datasheet, out["luff_torque"], out["luff_angle"])
-    columns = {"time": t_log.copy(), **out,
-               "p_slew_a": p_a, "p_slew_b": p_b, "p_luff_piston": p_piston, "p_luff_rod": p_rod}
+    if not slew_drive.hydraulic:
+        out["p_slew_a"], out["p_slew_b"] = slew_pressures_pa(datasheet.slew_drive, out["slew_torque"])
+        del out["valve_slew"]
+    if not luff_drive.hydraulic:
+        out["p_luff_piston"], out["p_luff_rod"] = luff_pressures_pa(datasheet, out["luff_torque"], out["luff_angle"])
+        del out["valve_luff"]
+    columns = {"time": t_log.copy(), **out}
     return ReplayResult(
         columns=columns, backend=options.backend, timestep_s=dt, segments=model.segments,
         wall_time_s=wall, simulated_time_s=float(t_grid[-1] - t_grid[0]),
     )
+
+
+def _first_pressure(log: MachineLog, column: str) -> float | None:
+    """The recorded pressure at the start of the log, where there is one."""
+    if not log.has(column):
+        return None
+    values = log[column][np.isfinite(log[column])]
+    return float(values[0]) if len(values) else None
+
+
+def _open_drives(ds: Datasheet, log: MachineLog, model: MechanicalModel, options: ReplayOptions,
+                 luff0: float, t0: float):
+    """Slew and luff drives for this replay. Hydraulic drives start from the
+    recorded line pressures where the log has them (the machine's own
+    state at t0); the piston pressure is the one that holds the boom at rest,
+    so that the replay starts in equilibrium."""
+    dt, bw = options.timestep_s, options.tracking_bandwidth_hz
+    static_luff = static_luff_torque_nm(model, luff0)
+    slew_pid = Pid(pole_placement_gains(slew_inertia_about_axis_kg_m2(model, luff0), bw), dt)
+    luff_pid = Pid(pole_placement_gains(luff_inertia_about_pivot_kg_m2(model), bw), dt,
+                   initial_effort=static_luff)
+    slew, luff = TorqueDrive(slew_pid), TorqueDrive(luff_pid)
+    try:
+        if options.hydraulics in ("slew", "full"):
+            sd = ds.slew_drive
+            mean = 0.5 * (sd.supply_pressure_pa + sd.tank_pressure_pa)
+            p_a = _first_pressure(log, "p_slew_a")
+            p_b = _first_pressure(log, "p_slew_b")
+            slew = SlewFmuDrive(ds, options.fmus.slew_mapping(), dt=dt, t0=t0,
+                                p_a0=mean if p_a is None else p_a, p_b0=mean if p_b is None else p_b,
+                                inertia_kg_m2=slew_inertia_about_axis_kg_m2(model, luff0),
+                                bandwidth_hz=bw, cache_dir=options.fmu_cache_dir)
+        if options.hydraulics == "full":
+            ld = ds.luff_drive
+            p_rod = _first_pressure(log, "p_luff_rod")
+            p_rod = ld.tank_pressure_pa if p_rod is None else p_rod
+            force = static_luff / float(lever_arm_m(ds, luff0))
+            p_piston = (force / ld.cylinders + p_rod * annulus_area_m2(ld)) / piston_area_m2(ld)
+            luff = LuffFmuDrive(ds, options.fmus.luff_mapping(), dt=dt, t0=t0, p_piston0=p_piston,
+                                p_rod0=p_rod, inertia_kg_m2=luff_inertia_about_pivot_kg_m2(model), luff0=luff0,
+                                bandwidth_hz=bw, cache_dir=options.fmu_cache_dir)
+    except BaseException:
+        slew.close()
+        luff.close()
+        raise
+    return slew, luff

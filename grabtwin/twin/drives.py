@@ -1,0 +1,192 @@
+"""The two drives of the twin, ideal or hydraulic.
+
+An ideal drive delivers whatever effort the tracking controller asks for;
+its pressures are the equivalents of that effort (grabtwin.twin.pressures).
+A hydraulic drive is an FMU behind the bridge: the controller acts at the
+hydraulic level, commanding the valve, and the FMU returns the torque or
+force and the chamber pressures. Switching a drive between the two changes
+nothing else in the twin.
+
+Co-simulation is explicit: over the physics step [t, t + dt] the joint
+receives the FMU's effort at t, while the FMU is advanced from t to t + dt
+with the joint's state at t. The coupling delay of one step (2 ms) is small
+against the stiffest hydraulic mode it carries (the luff cylinders' ~9 Hz on
+the sample machine: omega dt = 0.11).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+from grabtwin.fmu_bridge import FmuCoupling, builtin_mapping_path, load_mapping
+from grabtwin.io.datasheet import Datasheet, flat_values
+from grabtwin.model.luff_geometry import LuffKinematics, stroke_max_m
+from grabtwin.twin.controller import Pid
+
+HYDRAULICS = ("none", "slew", "full")
+
+
+@dataclass(frozen=True)
+class FmuMappings:
+    """Which FMU drives which joint (default: ours)."""
+
+    slew: Path | None = None
+    luff: Path | None = None
+
+    def slew_mapping(self):
+        return load_mapping(self.slew or builtin_mapping_path("slew_drive"))
+
+    def luff_mapping(self):
+        return load_mapping(self.luff or builtin_mapping_path("luff_drive"))
+
+
+class TorqueDrive:
+    """Ideal drive: the tracking controller's effort is applied as it is."""
+
+    hydraulic = False
+    valve = math.nan
+    pressures: dict[str, float] = {}
+
+    def __init__(self, pid: Pid):
+        self._pid = pid
+
+    def __call__(self, t, q, qd, q_ref, qd_ref) -> float:
+        return self._pid(q, qd, q_ref, qd_ref)
+
+    def close(self) -> None:
+        pass
+
+
+def flow_per_unit_command(rated_flow_m3_s: float, rated_dp_pa: float, supply_pa: float, tank_pa: float) -> float:
+    """Valve flow per unit command with no load: each metering edge sees half
+    the supply-to-tank drop, Q = Q_rated sqrt(dp_edge / dp_rated) (Merritt,
+    sec. 5.2)."""
+    return rated_flow_m3_s * math.sqrt(0.5 * (supply_pa - tank_pa) / rated_dp_pa)
+
+
+# Damping ratio the valve controller gives the drive's hydraulic mode. A
+# critically centred valve has no flow-pressure coefficient at null, so the
+# oil column (slew ~1 Hz, luff ~9 Hz on the sample machine) would ring
+# undamped and a position loop around it would oscillate.
+HYDRAULIC_DAMPING_RATIO = 0.5
+# The pressure feedback is high-passed a factor below the hydraulic mode, so
+# the static load (the boom's weight, slew friction) never reduces the
+# position loop's stiffness.
+PRESSURE_FEEDBACK_CORNER_FRACTION = 0.2
+
+
+def _clip(u: float) -> float:
+    return -1.0 if u < -1.0 else (1.0 if u > 1.0 else u)
+
+
+class ValveController:
+    """The tracking controller at the hydraulic level, in units of the valve
+    command (clipped to the lever's range):
+
+        u = (qd_ref + w (q_ref - q)) / K_v  -  k_p HP(p_load)
+
+    Rate feedforward and proportional position feedback through the valve's
+    no-load gain K_v, and dynamic (high-passed) load-pressure feedback, which
+    acts like a flow-pressure coefficient K_ce = k_p Q_u / p_s and damps the
+    hydraulic mode (Merritt, sec. 6.3: zeta_h = (K_ce / D) sqrt(beta J / V_t)).
+    A critically centred valve holds a static load with the spool at null, so
+    no integrator is needed."""
+
+    __slots__ = ("_inv_kv", "_w", "_kp", "_alpha", "_low")
+
+    def __init__(self, *, displacement: float, inertia: float, volume_total_m3: float, bulk_modulus_pa: float,
+                 flow_per_unit_m3_s: float, supply_pa: float, bandwidth_hz: float, dt: float, p_load0: float):
+        self._inv_kv = displacement / flow_per_unit_m3_s
+        self._w = 2.0 * math.pi * bandwidth_hz
+        k_ce = HYDRAULIC_DAMPING_RATIO * displacement * math.sqrt(volume_total_m3 / (bulk_modulus_pa * inertia))
+        self._kp = k_ce / flow_per_unit_m3_s
+        omega_h = displacement * math.sqrt(4.0 * bulk_modulus_pa / (volume_total_m3 * inertia))
+        self._alpha = min(1.0, PRESSURE_FEEDBACK_CORNER_FRACTION * omega_h * dt)
+        self._low = p_load0
+        del supply_pa  # k_p is per pascal of load pressure: K_ce / Q_u
+
+    def __call__(self, q: float, q_ref: float, qd_ref: float, p_load: float) -> float:
+        self._low += self._alpha * (p_load - self._low)
+        return _clip((qd_ref + self._w * (q_ref - q)) * self._inv_kv - self._kp * (p_load - self._low))
+
+
+class SlewFmuDrive:
+    """Slew hydromotors as an FMU; the joint coordinate is the slew angle."""
+
+    hydraulic = True
+
+    def __init__(self, ds: Datasheet, mapping, *, dt: float, t0: float, p_a0: float, p_b0: float,
+                 inertia_kg_m2: float, bandwidth_hz: float, cache_dir=None):
+        d = ds.slew_drive
+        displacement = d.motors * d.motor_displacement_m3 * d.gear_ratio / (2.0 * math.pi)
+        self._ctrl = ValveController(
+            displacement=displacement, inertia=inertia_kg_m2, volume_total_m3=2.0 * d.line_volume_m3,
+            bulk_modulus_pa=d.bulk_modulus_pa, supply_pa=d.supply_pressure_pa, bandwidth_hz=bandwidth_hz,
+            flow_per_unit_m3_s=flow_per_unit_command(d.valve_rated_flow_m3_s, d.valve_rated_dp_pa,
+                                                     d.supply_pressure_pa, d.tank_pressure_pa),
+            dt=dt, p_load0=p_a0 - p_b0)
+        self._cpl = FmuCoupling(mapping, datasheet_values=flat_values(ds), step_size_s=dt,
+                                twin_values={"p_slew_a": p_a0, "p_slew_b": p_b0},
+                                start_time_s=t0, cache_dir=cache_dir)
+        self._dt = dt
+        self._out = self._cpl.initial
+        self.valve = 0.0
+        self.pressures = self._out.pressures
+
+    def __call__(self, t, q, qd, q_ref, qd_ref) -> float:
+        effort = self._out.effort
+        p = self.pressures = self._out.pressures
+        self.valve = self._ctrl(q, q_ref, qd_ref, p["p_slew_a"] - p["p_slew_b"])
+        self._out = self._cpl.step(t, self._dt, position=q, rate=qd, valve=self.valve)
+        return effort
+
+    def close(self) -> None:
+        self._cpl.close()
+
+
+class LuffFmuDrive:
+    """Mast cylinders as an FMU; the FMU works in cylinder stroke, the joint
+    in luff angle: stroke rate = lever * luff rate, torque = force * lever.
+    The valve controller works in stroke: its position error is the luff
+    error times the lever arm."""
+
+    hydraulic = True
+
+    def __init__(self, ds: Datasheet, mapping, *, dt: float, t0: float, p_piston0: float, p_rod0: float,
+                 inertia_kg_m2: float, luff0: float, bandwidth_hz: float, cache_dir=None):
+        d = ds.luff_drive
+        self._kin = LuffKinematics(ds)
+        a_p = 0.25 * math.pi * d.piston_diameter_m**2
+        self._ratio = (a_p - 0.25 * math.pi * d.rod_diameter_m**2) / a_p
+        stroke_max = stroke_max_m(ds)
+        _, lever0 = self._kin(luff0)
+        self._ctrl = ValveController(
+            displacement=d.cylinders * a_p, inertia=inertia_kg_m2 / lever0**2,
+            volume_total_m3=2.0 * d.line_volume_m3 + d.cylinders * a_p * stroke_max,
+            bulk_modulus_pa=d.bulk_modulus_pa, supply_pa=d.supply_pressure_pa, bandwidth_hz=bandwidth_hz,
+            flow_per_unit_m3_s=flow_per_unit_command(d.valve_rated_flow_m3_s, d.valve_rated_dp_pa,
+                                                     d.supply_pressure_pa, d.tank_pressure_pa),
+            dt=dt, p_load0=p_piston0 - self._ratio * p_rod0)
+        self._cpl = FmuCoupling(mapping, datasheet_values=flat_values(ds), step_size_s=dt,
+                                twin_values={"luff_stroke_max_m": stroke_max,
+                                             "p_luff_piston": p_piston0, "p_luff_rod": p_rod0},
+                                start_time_s=t0, cache_dir=cache_dir)
+        self._dt = dt
+        self._out = self._cpl.initial
+        self.valve = 0.0
+        self.pressures = self._out.pressures
+
+    def __call__(self, t, q, qd, q_ref, qd_ref) -> float:
+        stroke, lever = self._kin(q)
+        effort = self._out.effort * lever
+        p = self.pressures = self._out.pressures
+        p_load = p["p_luff_piston"] - self._ratio * p["p_luff_rod"]
+        # In stroke: position error lever * (q_ref - q), reference rate lever * qd_ref.
+        self.valve = self._ctrl(0.0, lever * (q_ref - q), lever * qd_ref, p_load)
+        self._out = self._cpl.step(t, self._dt, position=stroke, rate=lever * qd, valve=self.valve)
+        return effort
+
+    def close(self) -> None:
+        self._cpl.close()
