@@ -65,18 +65,43 @@ def cmd_urdf(args) -> int:
     return 0
 
 
+def replay_options(args):
+    """ReplayOptions from the options every simulating command shares."""
+    from grabtwin.model.parameters import ModelOptions
+    from grabtwin.twin.drives import FmuMappings
+    from grabtwin.twin.replay import ReplayOptions
+
+    return ReplayOptions(
+        backend=getattr(args, "backend", "pybullet"), model=ModelOptions(segments=args.segments),
+        hydraulics=args.hydraulics, fmus=FmuMappings(slew=args.slew_mapping, luff=args.luff_mapping),
+    )
+
+
+def add_replay_arguments(p: argparse.ArgumentParser, *, backend: bool = True) -> None:
+    if backend:
+        p.add_argument("--backend", choices=("pybullet", "mujoco"), default="pybullet",
+                       help="physics engine (default pybullet)")
+    p.add_argument("--hydraulics", choices=("none", "slew", "full"), default="none",
+                   help="drives simulated as FMUs: none (ideal drives, pressure equivalents), slew, "
+                        "or full (slew and luff) (default none)")
+    p.add_argument("--slew-mapping", type=Path, default=None, metavar="FILE.toml",
+                   help="FMU mapping for the slew drive (default: grabtwin's own FMU)")
+    p.add_argument("--luff-mapping", type=Path, default=None, metavar="FILE.toml",
+                   help="FMU mapping for the luff drive (default: grabtwin's own FMU)")
+    p.add_argument("--segments", type=_positive_int, default=None, metavar="N",
+                   help="rope segments (default: one per 12.5 m of rope, see README)")
+
+
 def cmd_simulate(args) -> int:
     from grabtwin.io.machine_log import write_log
-    from grabtwin.model.parameters import ModelOptions
-    from grabtwin.twin.replay import ReplayOptions, replay
+    from grabtwin.twin.replay import replay
 
     ds = _load_datasheet(args.datasheet)
     log = _load_log(args.log)
-    options = ReplayOptions(backend=args.backend, model=ModelOptions(segments=args.segments))
-    result = replay(ds, log, options)
+    result = replay(ds, log, replay_options(args))
     comments = (
         f"simulated by grabtwin ({result.backend}, dt {result.timestep_s * 1e3:g} ms, "
-        f"{result.segments} rope segment{'s' * (result.segments > 1)})",
+        f"{result.segments} rope segment{'s' * (result.segments > 1)}, hydraulics {args.hydraulics})",
         f"datasheet: {args.datasheet}",
         f"replayed log: {args.log}",
     )
@@ -113,15 +138,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("log", help="recorded machine log (CSV or Parquet)")
     p.add_argument("--out", type=Path, required=True, metavar="OUT.csv",
                    help="simulated log (CSV, or Parquet by the .parquet suffix)")
-    p.add_argument("--backend", choices=("pybullet", "mujoco"), default="pybullet",
-                   help="physics engine (default pybullet)")
-    p.add_argument("--segments", type=_positive_int, default=None, metavar="N",
-                   help="rope segments (default: one per 12.5 m of rope)")
+    add_replay_arguments(p)
     p.set_defaults(func=cmd_simulate)
+
+    # Commands that live with their subsystem register themselves.
+    from grabtwin.calibrate import command as calibrate_command
+    from grabtwin.validation import commands as validation_commands
+
+    calibrate_command.register(sub)
+    validation_commands.register(sub)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
+    from grabtwin.fmu_bridge import FmuError
     from grabtwin.io.datasheet import DatasheetError
     from grabtwin.io.machine_log import LogError
 
@@ -138,8 +168,8 @@ def main(argv: list[str] | None = None) -> int:
     except (FileNotFoundError, IsADirectoryError, PermissionError) as exc:
         print(f"grabtwin {args.command}: error: {exc.filename}: {exc.strerror}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except SimulationDiverged as exc:
-        print(f"grabtwin {args.command}: failed: {exc}", file=sys.stderr)
+    except (SimulationDiverged, FmuError) as exc:
+        print(f"grabtwin {args.command}: failed: {str(exc).splitlines()[0]}", file=sys.stderr)
         return EXIT_FAILED
 
 
