@@ -66,10 +66,13 @@ def flow_per_unit_command(rated_flow_m3_s: float, rated_dp_pa: float, supply_pa:
     return rated_flow_m3_s * math.sqrt(0.5 * (supply_pa - tank_pa) / rated_dp_pa)
 
 
-# Damping ratio the valve controller gives the drive's hydraulic mode. A
-# critically centred valve has no flow-pressure coefficient at null, so the
-# oil column (slew ~1 Hz, luff ~9 Hz on the sample machine) would ring
-# undamped and a position loop around it would oscillate.
+# Default damping ratio the valve controller gives the drive's hydraulic
+# mode. A critically centred valve has no flow-pressure coefficient at null,
+# so the oil column (slew ~1 Hz, luff ~9 Hz on the sample machine) would ring
+# undamped and a position loop around it would oscillate. More damping makes
+# the drive softer at the swing frequency (the carriage gives way to the
+# grab's pull), so this is the hydraulic-level damping a commissioning
+# engineer tunes: ReplayOptions.hydraulic_damping_ratio.
 HYDRAULIC_DAMPING_RATIO = 0.5
 # The pressure feedback is high-passed a factor below the hydraulic mode, so
 # the static load (the boom's weight, slew friction) never reduces the
@@ -92,20 +95,27 @@ class ValveController:
     acts like a flow-pressure coefficient K_ce = k_p Q_u / p_s and damps the
     hydraulic mode (Merritt, sec. 6.3: zeta_h = (K_ce / D) sqrt(beta J / V_t)).
     A critically centred valve holds a static load with the spool at null, so
-    no integrator is needed."""
+    no integrator is needed.
+
+    The gains come from the datasheet's valve (its no-load flow gain) and
+    this twin's FMU; a supplier's drive with another flow gain scales the
+    loop gain by the ratio. With the position loop at 1 Hz the slew loop sits
+    near the classical limit K_v < 2 zeta_h omega_h (Merritt, sec. 7.2) of a
+    valve with no flow-pressure coefficient of its own; ours has one as soon
+    as the spool opens."""
 
     __slots__ = ("_inv_kv", "_w", "_kp", "_alpha", "_low")
 
     def __init__(self, *, displacement: float, inertia: float, volume_total_m3: float, bulk_modulus_pa: float,
-                 flow_per_unit_m3_s: float, supply_pa: float, bandwidth_hz: float, dt: float, p_load0: float):
+                 flow_per_unit_m3_s: float, bandwidth_hz: float, dt: float, p_load0: float,
+                 damping_ratio: float = HYDRAULIC_DAMPING_RATIO):
         self._inv_kv = displacement / flow_per_unit_m3_s
-        self._w = 2.0 * math.pi * bandwidth_hz
-        k_ce = HYDRAULIC_DAMPING_RATIO * displacement * math.sqrt(volume_total_m3 / (bulk_modulus_pa * inertia))
+        k_ce = damping_ratio * displacement * math.sqrt(volume_total_m3 / (bulk_modulus_pa * inertia))
         self._kp = k_ce / flow_per_unit_m3_s
         omega_h = displacement * math.sqrt(4.0 * bulk_modulus_pa / (volume_total_m3 * inertia))
+        self._w = 2.0 * math.pi * bandwidth_hz
         self._alpha = min(1.0, PRESSURE_FEEDBACK_CORNER_FRACTION * omega_h * dt)
         self._low = p_load0
-        del supply_pa  # k_p is per pascal of load pressure: K_ce / Q_u
 
     def __call__(self, q: float, q_ref: float, qd_ref: float, p_load: float) -> float:
         self._low += self._alpha * (p_load - self._low)
@@ -118,12 +128,12 @@ class SlewFmuDrive:
     hydraulic = True
 
     def __init__(self, ds: Datasheet, mapping, *, dt: float, t0: float, p_a0: float, p_b0: float,
-                 inertia_kg_m2: float, bandwidth_hz: float, cache_dir=None):
+                 inertia_kg_m2: float, bandwidth_hz: float, damping_ratio: float, cache_dir=None):
         d = ds.slew_drive
         displacement = d.motors * d.motor_displacement_m3 * d.gear_ratio / (2.0 * math.pi)
         self._ctrl = ValveController(
             displacement=displacement, inertia=inertia_kg_m2, volume_total_m3=2.0 * d.line_volume_m3,
-            bulk_modulus_pa=d.bulk_modulus_pa, supply_pa=d.supply_pressure_pa, bandwidth_hz=bandwidth_hz,
+            bulk_modulus_pa=d.bulk_modulus_pa, bandwidth_hz=bandwidth_hz, damping_ratio=damping_ratio,
             flow_per_unit_m3_s=flow_per_unit_command(d.valve_rated_flow_m3_s, d.valve_rated_dp_pa,
                                                      d.supply_pressure_pa, d.tank_pressure_pa),
             dt=dt, p_load0=p_a0 - p_b0)
@@ -155,7 +165,8 @@ class LuffFmuDrive:
     hydraulic = True
 
     def __init__(self, ds: Datasheet, mapping, *, dt: float, t0: float, p_piston0: float, p_rod0: float,
-                 inertia_kg_m2: float, luff0: float, bandwidth_hz: float, cache_dir=None):
+                 inertia_kg_m2: float, luff0: float, bandwidth_hz: float, damping_ratio: float,
+                 cache_dir=None):
         d = ds.luff_drive
         self._kin = LuffKinematics(ds)
         a_p = 0.25 * math.pi * d.piston_diameter_m**2
@@ -165,7 +176,7 @@ class LuffFmuDrive:
         self._ctrl = ValveController(
             displacement=d.cylinders * a_p, inertia=inertia_kg_m2 / lever0**2,
             volume_total_m3=2.0 * d.line_volume_m3 + d.cylinders * a_p * stroke_max,
-            bulk_modulus_pa=d.bulk_modulus_pa, supply_pa=d.supply_pressure_pa, bandwidth_hz=bandwidth_hz,
+            bulk_modulus_pa=d.bulk_modulus_pa, bandwidth_hz=bandwidth_hz, damping_ratio=damping_ratio,
             flow_per_unit_m3_s=flow_per_unit_command(d.valve_rated_flow_m3_s, d.valve_rated_dp_pa,
                                                      d.supply_pressure_pa, d.tank_pressure_pa),
             dt=dt, p_load0=p_piston0 - self._ratio * p_rod0)

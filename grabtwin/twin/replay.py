@@ -36,7 +36,7 @@ from grabtwin.model.parameters import (
 from grabtwin.model.luff_geometry import lever_arm_m
 from grabtwin.model.parameters import MechanicalModel
 from grabtwin.twin.controller import Pid, pole_placement_gains
-from grabtwin.twin.drives import HYDRAULICS, FmuMappings, LuffFmuDrive, SlewFmuDrive, TorqueDrive
+from grabtwin.twin.drives import HYDRAULIC_DAMPING_RATIO, HYDRAULICS, FmuMappings, LuffFmuDrive, SlewFmuDrive, TorqueDrive
 from grabtwin.twin.machine import Twin
 from grabtwin.twin.pressures import annulus_area_m2, luff_pressures_pa, piston_area_m2, slew_pressures_pa
 
@@ -48,6 +48,7 @@ class ReplayOptions:
     model: ModelOptions = field(default_factory=ModelOptions)
     tracking_bandwidth_hz: float = 1.0
     hydraulics: str = "none"  # none | slew | full: which drives are FMUs
+    hydraulic_damping_ratio: float = HYDRAULIC_DAMPING_RATIO  # of the valve loops (see drives.ValveController)
     fmus: FmuMappings = field(default_factory=FmuMappings)
     fmu_cache_dir: Path | None = None
 
@@ -196,7 +197,8 @@ def _open_drives(ds: Datasheet, log: MachineLog, model: MechanicalModel, options
             slew = SlewFmuDrive(ds, options.fmus.slew_mapping(), dt=dt, t0=t0,
                                 p_a0=mean if p_a is None else p_a, p_b0=mean if p_b is None else p_b,
                                 inertia_kg_m2=slew_inertia_about_axis_kg_m2(model, luff0),
-                                bandwidth_hz=bw, cache_dir=options.fmu_cache_dir)
+                                bandwidth_hz=bw, damping_ratio=options.hydraulic_damping_ratio,
+                                cache_dir=options.fmu_cache_dir)
         if options.hydraulics == "full":
             ld = ds.luff_drive
             p_rod = _first_pressure(log, "p_luff_rod")
@@ -205,7 +207,8 @@ def _open_drives(ds: Datasheet, log: MachineLog, model: MechanicalModel, options
             p_piston = (force / ld.cylinders + p_rod * annulus_area_m2(ld)) / piston_area_m2(ld)
             luff = LuffFmuDrive(ds, options.fmus.luff_mapping(), dt=dt, t0=t0, p_piston0=p_piston,
                                 p_rod0=p_rod, inertia_kg_m2=luff_inertia_about_pivot_kg_m2(model), luff0=luff0,
-                                bandwidth_hz=bw, cache_dir=options.fmu_cache_dir)
+                                bandwidth_hz=bw, damping_ratio=options.hydraulic_damping_ratio,
+                                cache_dir=options.fmu_cache_dir)
     except BaseException:
         slew.close()
         luff.close()

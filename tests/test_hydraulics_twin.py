@@ -1,0 +1,143 @@
+"""The twin with its drives as FMUs (grabtwin simulate --hydraulics):
+the swing reaches the drive pressures as on the machine, the pressures stay
+physical, and a supplier's FMU drops in through a mapping file alone."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from conftest import SAMPLES, replayed, sample
+from grabtwin.io.machine_log import read_log, write_log
+from grabtwin.model.luff_geometry import lever_arm_m
+from grabtwin.model.parameters import mechanical_model, static_luff_torque_nm
+from grabtwin.spectra import longest_free_segment, signal_components
+from grabtwin.twin.drives import FmuMappings
+from grabtwin.twin.pressures import annulus_area_m2, piston_area_m2
+from grabtwin.twin.replay import ReplayOptions, replay
+from test_fmu_bridge_coupling import build_fmu
+
+
+def _replay(name, backend, hydraulics, **kw):
+    ds, log = sample(name)
+    return replay(ds, log, ReplayOptions(backend=backend, hydraulics=hydraulics, **kw))
+
+
+def _components(name, columns):
+    _, log = sample(name)
+    return signal_components(columns, segment=longest_free_segment(log.columns))
+
+
+@pytest.mark.parametrize("backend", ["pybullet", "mujoco"])
+def test_swing_is_the_dominant_low_frequency_peak_of_the_slew_pressure(backend):
+    """90 deg slew and stop, slew drive as FMU: the lowest strong component of
+    p_a - p_b is the grab's swing, at the swing frequency of the same twin
+    without hydraulics (the drive stiffens nothing at 0.15 Hz)."""
+    name = "sample-01-slew90-L05"
+    coupled = _components(name, _replay(name, backend, "slew").columns)
+    mechanical = _components(name, replayed(name, backend).columns)
+    swing = mechanical["grab_tangential"][0].frequency_hz
+    dp = coupled["slew_dp"]
+    dominant = max(dp, key=lambda c: c.amplitude)
+    assert dominant.frequency_hz < 1.0  # the low-frequency band
+    assert dominant.frequency_hz == pytest.approx(swing, rel=1e-2)
+
+
+@pytest.mark.parametrize("backend", ["pybullet", "mujoco"])
+@pytest.mark.parametrize("name", SAMPLES)
+def test_pressures_stay_between_tank_and_relief(name, backend):
+    ds, log = sample(name)
+    cols = _replay(name, backend, "full").columns
+    for col, drive in (("p_slew_a", ds.slew_drive), ("p_slew_b", ds.slew_drive),
+                       ("p_luff_piston", ds.luff_drive), ("p_luff_rod", ds.luff_drive)):
+        p = cols[col]
+        assert np.all(np.isfinite(p)), col
+        assert p.min() >= drive.tank_pressure_pa and p.max() <= drive.relief_pressure_pa, col
+    for col in ("slew_angle", "luff_angle"):
+        rms = math.degrees(math.sqrt(np.mean((cols[col] - log[col]) ** 2)))
+        assert rms < 0.5, f"{col}: {rms:.3f} deg RMS with the drives as FMUs"
+    assert np.all(np.abs(cols["valve_slew"]) <= 1.0) and np.all(np.abs(cols["valve_luff"]) <= 1.0)
+
+
+def test_luff_cylinders_hold_boom_and_grab_at_the_static_pressures(tmp_path):
+    """Boom and grab held still by the luff FMU: the piston pressure is the
+    static one from geometry, masses and areas, given the rod pressure."""
+    ds, log = sample("sample-01-slew90-L05")
+    n = 2001  # 20 s at 100 Hz
+    luff = float(log["luff_angle"][0])
+    cols = {"time": np.arange(n) * 0.01, "slew_angle": np.zeros(n), "luff_angle": np.full(n, luff),
+            "cable_length": np.full(n, 5.0)}
+    path = tmp_path / "hold.csv"
+    write_log(path, cols)
+    sim = replay(ds, read_log(path), ReplayOptions(backend="pybullet", hydraulics="full")).columns
+    d = ds.luff_drive
+    model = mechanical_model(ds, 5.0)
+    force = static_luff_torque_nm(model, luff) / float(lever_arm_m(ds, luff))
+    tail = slice(-500, None)
+    p_rod = sim["p_luff_rod"][tail].mean()
+    expected = (force / d.cylinders + p_rod * annulus_area_m2(d)) / piston_area_m2(d)
+    assert sim["p_luff_piston"][tail].mean() == pytest.approx(expected, rel=1e-2)
+    assert np.degrees(np.abs(sim["luff_angle"] - luff)).max() < 0.05
+
+
+SUPPLIER_MAPPING = """
+# A supplier's slew drive: other names, workshop units, a linear valve.
+[fmu]
+path = "{fmu}"
+
+[inputs]
+valve = {{ variable = "u_valve", unit = "%" }}
+rate = {{ variable = "w_carriage", unit = "deg/s" }}
+
+[outputs]
+effort = {{ variable = "T_out", unit = "kN.m" }}
+
+[outputs.pressures]
+p_slew_a = {{ variable = "pA", unit = "bar" }}
+p_slew_b = {{ variable = "pB", unit = "bar" }}
+
+[parameters]
+n_mot = {{ key = "slew_drive.motors" }}
+Disp_ccm = {{ key = "slew_drive.motor_displacement_m3", scale = 1e6 }}
+i_gear = {{ key = "slew_drive.gear_ratio" }}
+eta = {{ key = "slew_drive.mech_efficiency" }}
+V_l = {{ key = "slew_drive.line_volume_m3", scale = 1e3 }}
+beta_bar = {{ key = "slew_drive.bulk_modulus_pa", unit = "bar" }}
+p_sup_bar = {{ key = "slew_drive.supply_pressure_pa", unit = "bar" }}
+p_tank_bar = {{ key = "slew_drive.tank_pressure_pa", unit = "bar" }}
+# The supplier's valve passes at full command what ours passes with no load,
+# Q_rated sqrt((p_s - p_t) / 2 / dp_rated) = 3.58 Q_rated here, in l/s.
+Kq_lps = {{ key = "slew_drive.valve_rated_flow_m3_s", scale = 3577.7 }}
+pA0_bar = {{ twin = "p_slew_a", unit = "bar" }}
+pB0_bar = {{ twin = "p_slew_b", unit = "bar" }}
+"""
+
+
+def test_a_supplier_fmu_replaces_ours_through_a_mapping_file(tmp_path_factory, tmp_path):
+    fmu = build_fmu("pythonfmu", "supplier_slew.py", tmp_path_factory.mktemp("supplier"))
+    mapping = tmp_path / "supplier_slew.toml"
+    (tmp_path / fmu.name).write_bytes(fmu.read_bytes())
+    mapping.write_text(SUPPLIER_MAPPING.format(fmu=fmu.name), encoding="utf-8")
+    name = "sample-01-slew90-L05"
+    ds, log = sample(name)
+    # The supplier's drive has no damping of its own (a linear valve: no
+    # flow-pressure coefficient; explicit Euler, which adds a little
+    # negative damping): the valve loop must supply it. At our default
+    # (zeta 0.5) its oil column rings at ~0.85 Hz and saturates; this is the
+    # commissioning knob, set for this drive.
+    result = _replay(name, "pybullet", "slew", fmus=FmuMappings(slew=mapping), hydraulic_damping_ratio=2.0)
+    cols = result.columns
+    rms = math.degrees(math.sqrt(np.mean((cols["slew_angle"] - log["slew_angle"]) ** 2)))
+    assert rms < 0.5
+    assert cols["p_slew_a"].min() >= ds.slew_drive.tank_pressure_pa - 1.0  # bar -> Pa rounding
+    assert cols["p_slew_a"].max() <= ds.slew_drive.supply_pressure_pa + 1.0
+    # The supplier's pressures carry the grab's swing: its dp has a low-
+    # frequency component within the band of the grab's two lowest
+    # components (a drive this soft couples carriage and grab into modes a
+    # few % apart, so no single-frequency identity holds here).
+    comps = _components(name, cols)
+    grab = sorted(c.frequency_hz for c in comps["grab_tangential"][:2])
+    low = [c.frequency_hz for c in comps["slew_dp"] if c.frequency_hz < 0.5]
+    assert low and min(abs(f - g) / g for f in low for g in grab) < 0.1
