@@ -1,4 +1,5 @@
-"""Real-time factor of a log replay, per backend and rope segment count.
+"""Real-time factor of a log replay, per backend, rope segment count and
+hydraulics mode (none: ideal drives; slew: slew FMU; full: slew and luff FMUs).
 
 RTF = wall time / simulated time of the fixed-step loop (model build and
 URDF load excluded; they happen once per replay, ~50 ms). Median of
@@ -6,6 +7,7 @@ URDF load excluded; they happen once per replay, ~50 ms). Median of
 machine load affects them alike.
 
     python benchmarks/replay_rtf.py [--repeats 5] [--log NAME] [--segments default 2 4 8]
+                                    [--hydraulics none slew full]
 """
 
 from __future__ import annotations
@@ -29,23 +31,27 @@ def main() -> None:
     ap.add_argument("--log", default="sample-01-slew90-L05")
     ap.add_argument("--segments", nargs="+", default=["default", "2", "4", "8"],
                     help="segment counts; 'default' is the model's own choice (1 at 5 m)")
+    ap.add_argument("--hydraulics", nargs="+", default=["none"], choices=["none", "slew", "full"])
     args = ap.parse_args()
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})  # one core, as onboard
     ds = load_datasheet(SAMPLES / f"{args.log}.toml")
     log = read_log(SAMPLES / f"{args.log}.csv")
     counts = [None if n == "default" else int(n) for n in args.segments]
-    configs = [(b, n) for b in ("pybullet", "mujoco") for n in counts]
+    configs = [(b, n, h) for b in ("pybullet", "mujoco") for n in counts for h in args.hydraulics]
     rtf = {c: [] for c in configs}
     for _ in range(args.repeats):
-        for backend, n in configs:
-            r = replay(ds, log, ReplayOptions(backend=backend, model=ModelOptions(segments=n)))
-            rtf[(backend, n)].append(r.real_time_factor)
+        for backend, n, h in configs:
+            r = replay(ds, log, ReplayOptions(backend=backend, model=ModelOptions(segments=n), hydraulics=h))
+            rtf[(backend, n, h)].append(r.real_time_factor)
     print(f"log {args.log} ({log.time[-1] - log.time[0]:.0f} s), dt 2 ms, one core, median of {args.repeats}")
-    print(f"{'backend':10s} {'segments':>9s} {'RTF median':>11s} {'min':>8s} {'max':>8s}")
-    for (backend, n), values in rtf.items():
+    print(f"| backend | segments | hydraulics | RTF median | min | max | vs none |")
+    print("|---|---|---|---|---|---|---|")
+    for (backend, n, h), values in rtf.items():
         label = "default" if n is None else str(n)
-        print(f"{backend:10s} {label:>9s} {statistics.median(values):11.4f} {min(values):8.4f} {max(values):8.4f}")
+        base = statistics.median(rtf[(backend, n, "none")]) if (backend, n, "none") in rtf else float("nan")
+        med = statistics.median(values)
+        print(f"| {backend} | {label} | {h} | {med:.4f} | {min(values):.4f} | {max(values):.4f} | {med / base:.2f}x |")
 
 
 if __name__ == "__main__":

@@ -289,6 +289,21 @@ class FmuCoupling:
         Signals the mapping does not use are ignored, so a backend can always
         pass all three; a mapped one left out is a ValueError.
         """
+        self.advance(t, dt, position=position, rate=rate, valve=valve)
+        return CouplingOutput(self._time_s, self.effort, self.pressures())
+
+    def advance(
+        self,
+        t: float,
+        dt: float,
+        *,
+        position: float | None = None,
+        rate: float | None = None,
+        valve: float | None = None,
+    ) -> float:
+        """``step`` for a simulation's per-step path: the same checks and FMI
+        calls, but it returns only the effort at `t + dt` (SI) and builds no
+        objects; ``pressures()`` reads the pressures when they are wanted."""
         if self._closed:
             raise RuntimeError(f"{self.fmu_path}: coupling is closed")
         if abs(t - self._time_s) > self._time_tolerance_s:
@@ -332,7 +347,8 @@ class FmuCoupling:
                 # The FMU is fine but will not go on: terminate and free it.
                 self._abort(f"fmi3DoStep at t={t!r} s: the FMU requested termination", _DISCARD)
         self._time_s = t + dt
-        return self._read_outputs(t + dt)
+        self._read_raw(t + dt)
+        return self.effort
 
     def _check_dt(self, dt: float) -> None:
         if not (dt > 0 and math.isfinite(dt)):
@@ -343,7 +359,7 @@ class FmuCoupling:
             )
         self._checked_dt = dt
 
-    def _read_outputs(self, t: float) -> CouplingOutput:
+    def _read_raw(self, t: float) -> None:
         out = self._val_out
         if self._fmi2:
             st = self._c_get(self._component, self._vr_out, self._n_out, out)
@@ -351,14 +367,28 @@ class FmuCoupling:
             st = self._c_get(self._component, self._vr_out, self._n_out, out, self._n_out)
         if st > _OK_OR_WARNING:
             self._fail("getting outputs", st, t)
-        effort = out[0] * self._effort_factor
-        pressures = {column: out[i] * f for column, i, f in self._pressure_plan}
-        total = effort + sum(pressures.values())
+        total = 0.0
+        for i in range(self._n_out):
+            total += out[i]
         if total - total != 0.0:  # some output is NaN or infinite
             values = {self.bound.effort.map.variable: out[0]}
             values.update({b.map.variable: out[i + 1] for i, b in enumerate(self.bound.pressures)})
             self._abort(f"non-finite output at t={t!r} s: {values}", _DISCARD)
-        return CouplingOutput(t, effort, pressures)
+        self.effort = out[0] * self._effort_factor
+        self.pressure_values = [out[i] * f for _, i, f in self._pressure_plan]
+
+    @property
+    def pressure_columns(self) -> tuple[str, ...]:
+        """Log columns of ``pressure_values``, in order."""
+        return tuple(column for column, _, _ in self._pressure_plan)
+
+    def pressures(self) -> dict[str, float]:
+        """The pressures (Pa, keyed by log column) at the last communication point."""
+        return dict(zip(self.pressure_columns, self.pressure_values))
+
+    def _read_outputs(self, t: float) -> CouplingOutput:
+        self._read_raw(t)
+        return CouplingOutput(t, self.effort, self.pressures())
 
     def _fail(self, what: str, status: int, t: float):
         """An FMI call returned `status` (> Warning): free what FMI allows, raise."""

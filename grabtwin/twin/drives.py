@@ -122,10 +122,34 @@ class ValveController:
         return _clip((qd_ref + self._w * (q_ref - q)) * self._inv_kv - self._kp * (p_load - self._low))
 
 
-class SlewFmuDrive:
-    """Slew hydromotors as an FMU; the joint coordinate is the slew angle."""
+def _start_outputs(drive, coupling: FmuCoupling, columns: tuple[str, str]) -> None:
+    """The drive's view of the FMU outputs at the start: effort, pressure
+    values, and where its two chamber pressures sit among them (a mapping
+    must deliver both)."""
+    names = coupling.pressure_columns
+    missing = [c for c in columns if c not in names]
+    if missing:
+        raise ValueError(f"{coupling.mapping.source}: [outputs.pressures] must map {', '.join(missing)}")
+    drive._i0, drive._i1 = names.index(columns[0]), names.index(columns[1])
+    drive._effort = coupling.initial.effort
+    drive._p = list(coupling.pressure_values)
+    drive._columns = names
 
+
+class _FmuDriveBase:
     hydraulic = True
+
+    @property
+    def pressures(self) -> dict[str, float]:
+        """Chamber pressures at the time of the state of the last call."""
+        return dict(zip(self._columns, self._p))
+
+    def close(self) -> None:
+        self._cpl.close()
+
+
+class SlewFmuDrive(_FmuDriveBase):
+    """Slew hydromotors as an FMU; the joint coordinate is the slew angle."""
 
     def __init__(self, ds: Datasheet, mapping, *, dt: float, t0: float, p_a0: float, p_b0: float,
                  inertia_kg_m2: float, bandwidth_hz: float, damping_ratio: float, cache_dir=None):
@@ -141,28 +165,22 @@ class SlewFmuDrive:
                                 twin_values={"p_slew_a": p_a0, "p_slew_b": p_b0},
                                 start_time_s=t0, cache_dir=cache_dir)
         self._dt = dt
-        self._out = self._cpl.initial
+        _start_outputs(self, self._cpl, ("p_slew_a", "p_slew_b"))
         self.valve = 0.0
-        self.pressures = self._out.pressures
 
     def __call__(self, t, q, qd, q_ref, qd_ref) -> float:
-        effort = self._out.effort
-        p = self.pressures = self._out.pressures
-        self.valve = self._ctrl(q, q_ref, qd_ref, p["p_slew_a"] - p["p_slew_b"])
-        self._out = self._cpl.step(t, self._dt, position=q, rate=qd, valve=self.valve)
+        effort, p = self._effort, self._p
+        self.valve = self._ctrl(q, q_ref, qd_ref, p[self._i0] - p[self._i1])
+        self._effort = self._cpl.advance(t, self._dt, position=q, rate=qd, valve=self.valve)
+        self._p = self._cpl.pressure_values
         return effort
 
-    def close(self) -> None:
-        self._cpl.close()
 
-
-class LuffFmuDrive:
+class LuffFmuDrive(_FmuDriveBase):
     """Mast cylinders as an FMU; the FMU works in cylinder stroke, the joint
     in luff angle: stroke rate = lever * luff rate, torque = force * lever.
     The valve controller works in stroke: its position error is the luff
     error times the lever arm."""
-
-    hydraulic = True
 
     def __init__(self, ds: Datasheet, mapping, *, dt: float, t0: float, p_piston0: float, p_rod0: float,
                  inertia_kg_m2: float, luff0: float, bandwidth_hz: float, damping_ratio: float,
@@ -185,19 +203,15 @@ class LuffFmuDrive:
                                              "p_luff_piston": p_piston0, "p_luff_rod": p_rod0},
                                 start_time_s=t0, cache_dir=cache_dir)
         self._dt = dt
-        self._out = self._cpl.initial
+        _start_outputs(self, self._cpl, ("p_luff_piston", "p_luff_rod"))
         self.valve = 0.0
-        self.pressures = self._out.pressures
 
     def __call__(self, t, q, qd, q_ref, qd_ref) -> float:
         stroke, lever = self._kin(q)
-        effort = self._out.effort * lever
-        p = self.pressures = self._out.pressures
-        p_load = p["p_luff_piston"] - self._ratio * p["p_luff_rod"]
+        effort, p = self._effort * lever, self._p
+        p_load = p[self._i0] - self._ratio * p[self._i1]
         # In stroke: position error lever * (q_ref - q), reference rate lever * qd_ref.
         self.valve = self._ctrl(0.0, lever * (q_ref - q), lever * qd_ref, p_load)
-        self._out = self._cpl.step(t, self._dt, position=stroke, rate=lever * qd, valve=self.valve)
+        self._effort = self._cpl.advance(t, self._dt, position=stroke, rate=lever * qd, valve=self.valve)
+        self._p = self._cpl.pressure_values
         return effort
-
-    def close(self) -> None:
-        self._cpl.close()
