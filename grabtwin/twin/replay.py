@@ -9,8 +9,9 @@ length and stiffness step by step while the model keeps its bodies (see the
 README, "Cable length changes").
 
 The simulated log holds, at the recorded sample times, the joint states, the
-grab's centre of mass and the pressure equivalents of the drive efforts
-(grabtwin.twin.pressures). Each recorded sample takes the state of the
+grab's centre of mass, the drive efforts and the pressures: those of the
+FMUs for drives that are FMUs (``hydraulics``), with their valve commands,
+else the pressure equivalents of the efforts (grabtwin.twin.pressures). Each recorded sample takes the state of the
 nearest simulation step: at 2 ms steps that is within 1 ms of the recorded
 time, a phase error of 0.05 deg on a 0.15 Hz swing.
 """
@@ -27,16 +28,23 @@ from scipy import signal
 
 from grabtwin.io.datasheet import Datasheet
 from grabtwin.io.machine_log import MachineLog
+from grabtwin.model.luff_geometry import lever_arm_m
 from grabtwin.model.parameters import (
+    MechanicalModel,
     ModelOptions,
     luff_inertia_about_pivot_kg_m2,
     slew_inertia_about_axis_kg_m2,
     static_luff_torque_nm,
 )
-from grabtwin.model.luff_geometry import lever_arm_m
-from grabtwin.model.parameters import MechanicalModel
 from grabtwin.twin.controller import Pid, pole_placement_gains
-from grabtwin.twin.drives import HYDRAULIC_DAMPING_RATIO, HYDRAULICS, FmuMappings, LuffFmuDrive, SlewFmuDrive, TorqueDrive
+from grabtwin.twin.drives import (
+    HYDRAULIC_DAMPING_RATIO,
+    HYDRAULICS,
+    FmuMappings,
+    LuffFmuDrive,
+    SlewFmuDrive,
+    TorqueDrive,
+)
 from grabtwin.twin.machine import Twin
 from grabtwin.twin.pressures import annulus_area_m2, luff_pressures_pa, piston_area_m2, slew_pressures_pa
 
@@ -121,14 +129,17 @@ def replay(datasheet: Datasheet, log: MachineLog, options: ReplayOptions = Repla
         try:
             i_slew, i_luff = twin.i_slew, twin.i_luff
             check = twin.backend.check
+            # Python floats: the loop indexes single values, where numpy
+            # scalars cost several times more per operation.
+            times, sr, srr, lr, lrr = (a.tolist() for a in (t_grid, slew_ref, slew_rate_ref, luff_ref, luff_rate_ref))
             k = 0
             start = _time.perf_counter()
             for i in range(n_steps):
                 state = twin.read()
                 q, qd = state.q, state.qd
-                t = t_grid[i]
-                tau_slew = slew_drive(t, q[i_slew], qd[i_slew], slew_ref[i], slew_rate_ref[i])
-                tau_luff = luff_drive(t, q[i_luff], qd[i_luff], luff_ref[i], luff_rate_ref[i])
+                t = times[i]
+                tau_slew = slew_drive(t, q[i_slew], qd[i_slew], sr[i], srr[i])
+                tau_luff = luff_drive(t, q[i_luff], qd[i_luff], lr[i], lrr[i])
                 while k < n and sample_step[k] == i:
                     # The state before this step is the state at t_grid[i].
                     out["slew_angle"][k], out["slew_rate"][k] = q[i_slew], qd[i_slew]
