@@ -105,3 +105,18 @@ def test_a_hoisting_log_lowers_the_grab_by_the_rope_paid_out(tmp_path):
     assert drop == pytest.approx(1.0 + extra_stretch, abs=2e-3)
     # Reported at the nearest 2 ms step: within 1 ms x 0.15 m/s peak rate.
     np.testing.assert_allclose(sim["cable_length"], cols["cable_length"], atol=1.5e-4)
+
+
+def test_a_log_outside_the_machine_ranges_is_refused_by_name(tmp_path):
+    ds, log = sample("sample-01-slew90-L05")
+    cols = {k: np.array(log[k][:500]) for k in ("time", "slew_angle", "luff_angle", "cable_length")}
+    cols["cable_length"][120:] = ds.cable.length_max_m + 5.0
+    path = tmp_path / "long.csv"
+    write_log(path, cols)
+    with pytest.raises(ValueError, match=r"long.csv: column 'cable_length' row 121: .*length_max_m"):
+        replay(ds, read_log(path))
+    cols = {k: np.array(log[k][:500]) for k in ("time", "slew_angle", "luff_angle", "cable_length")}
+    cols["luff_angle"][:] = math.radians(ds.boom.luff_max_deg + 2.0)
+    write_log(path, cols)
+    with pytest.raises(ValueError, match=r"column 'luff_angle' row 1: .*luff_max_deg"):
+        replay(ds, read_log(path), ReplayOptions(hydraulics="full"))

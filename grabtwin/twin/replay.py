@@ -98,7 +98,26 @@ def _reference(log: MachineLog, t_grid: np.ndarray, column: str, cutoff_hz: floa
     return smooth, np.gradient(smooth, dt)
 
 
+def _check_log_fits_machine(ds: Datasheet, log: MachineLog, options: ReplayOptions) -> None:
+    """A log outside the machine's ranges means the wrong datasheet or a bad
+    recording: say which column leaves which range, and where."""
+    checks = [("cable_length", ds.cable.length_min_m, ds.cable.length_max_m, "[cable] length_min_m..length_max_m")]
+    if options.hydraulics == "full":
+        # The mast cylinders cannot stroke beyond their ends.
+        checks.append(("luff_angle", math.radians(ds.boom.luff_min_deg), math.radians(ds.boom.luff_max_deg),
+                       "[boom] luff_min_deg..luff_max_deg"))
+    for column, low, high, keys in checks:
+        values = log[column]
+        bad = np.nonzero((values < low) | (values > high))[0]
+        if len(bad):
+            raise ValueError(
+                f"{log.source}: column '{column}' row {bad[0] + 1}: {values[bad[0]]:g} is outside the "
+                f"datasheet's {keys} = {low:g}..{high:g} ({ds.source})"
+            )
+
+
 def replay(datasheet: Datasheet, log: MachineLog, options: ReplayOptions = ReplayOptions()) -> ReplayResult:
+    _check_log_fits_machine(datasheet, log, options)
     t_log = log.time
     dt = options.timestep_s
     n_steps = int(math.ceil((t_log[-1] - t_log[0]) / dt)) + 1
