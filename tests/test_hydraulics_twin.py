@@ -17,7 +17,7 @@ from grabtwin.spectra import longest_free_segment, signal_components
 from grabtwin.twin.drives import FmuMappings
 from grabtwin.twin.pressures import annulus_area_m2, piston_area_m2
 from grabtwin.twin.replay import ReplayOptions, replay
-from test_fmu_bridge_coupling import build_fmu
+from test_fmu_bridge_coupling import SLEW_MAPPING, build_fmu
 
 
 def _replay(name, backend, hydraulics, **kw):
@@ -82,44 +82,20 @@ def test_luff_cylinders_hold_boom_and_grab_at_the_static_pressures(tmp_path):
     assert np.degrees(np.abs(sim["luff_angle"] - luff)).max() < 0.05
 
 
-SUPPLIER_MAPPING = """
-# A supplier's slew drive: other names, workshop units, a linear valve.
-[fmu]
-path = "{fmu}"
-
-[inputs]
-valve = {{ variable = "u_valve", unit = "%" }}
-rate = {{ variable = "w_carriage", unit = "deg/s" }}
-
-[outputs]
-effort = {{ variable = "T_out", unit = "kN.m" }}
-
-[outputs.pressures]
-p_slew_a = {{ variable = "pA", unit = "bar" }}
-p_slew_b = {{ variable = "pB", unit = "bar" }}
-
-[parameters]
-n_mot = {{ key = "slew_drive.motors" }}
-Disp_ccm = {{ key = "slew_drive.motor_displacement_m3", scale = 1e6 }}
-i_gear = {{ key = "slew_drive.gear_ratio" }}
-eta = {{ key = "slew_drive.mech_efficiency" }}
-V_l = {{ key = "slew_drive.line_volume_m3", scale = 1e3 }}
-beta_bar = {{ key = "slew_drive.bulk_modulus_pa", unit = "bar" }}
-p_sup_bar = {{ key = "slew_drive.supply_pressure_pa", unit = "bar" }}
-p_tank_bar = {{ key = "slew_drive.tank_pressure_pa", unit = "bar" }}
-# The supplier's valve passes at full command what ours passes with no load,
+# The bridge tests' supplier mapping, with the supplier's valve sized to pass
+# at full command what ours passes with no load,
 # Q_rated sqrt((p_s - p_t) / 2 / dp_rated) = 3.58 Q_rated here, in l/s.
-Kq_lps = {{ key = "slew_drive.valve_rated_flow_m3_s", scale = 3577.7 }}
-pA0_bar = {{ twin = "p_slew_a", unit = "bar" }}
-pB0_bar = {{ twin = "p_slew_b", unit = "bar" }}
-"""
+SUPPLIER_MAPPING = SLEW_MAPPING.replace(
+    'Kq_lps = {{ key = "slew_drive.valve_rated_flow_m3_s", scale = 1e3 }}',
+    'Kq_lps = {{ key = "slew_drive.valve_rated_flow_m3_s", scale = 3577.7 }}',
+)
 
 
 def test_a_supplier_fmu_replaces_ours_through_a_mapping_file(tmp_path_factory, tmp_path):
     fmu = build_fmu("pythonfmu", "supplier_slew.py", tmp_path_factory.mktemp("supplier"))
     mapping = tmp_path / "supplier_slew.toml"
     (tmp_path / fmu.name).write_bytes(fmu.read_bytes())
-    mapping.write_text(SUPPLIER_MAPPING.format(fmu=fmu.name), encoding="utf-8")
+    mapping.write_text(SUPPLIER_MAPPING.format(fmu=fmu.name, rate_sign="", effort_sign=""), encoding="utf-8")
     name = "sample-01-slew90-L05"
     ds, log = sample(name)
     # The supplier's drive has no damping of its own (a linear valve: no
