@@ -244,7 +244,8 @@ def slew_inertia_about_axis_kg_m2(model: MechanicalModel, luff_rad: float) -> fl
     grab: the inertia the slew drive sees above the swing frequencies, where
     the grab hangs decoupled on its ropes. Scales the controllers; it is the
     smallest inertia the joint can present, so gains derived from it are the
-    ones that bound the explicit step's stability."""
+    ones that bound the explicit step's stability. (The boom's own moment
+    about its axis, ~1e-3 of the total, is left out: gains need no more.)"""
     r_com = model.pivot_radius_m + model.boom.com_m[0] * math.cos(luff_rad)
     boom_about_com = model.boom.inertia.iyy * math.cos(luff_rad) ** 2
     return model.upper_carriage.inertia.izz + boom_about_com + model.boom.mass_kg * r_com**2

@@ -7,11 +7,16 @@ hydraulic level, commanding the valve, and the FMU returns the torque or
 force and the chamber pressures. Switching a drive between the two changes
 nothing else in the twin.
 
-Co-simulation is explicit: over the physics step [t, t + dt] the joint
-receives the FMU's effort at t, while the FMU is advanced from t to t + dt
-with the joint's state at t. The coupling delay of one step (2 ms) is small
-against the stiffest hydraulic mode it carries (the luff cylinders' ~9 Hz on
-the sample machine: omega dt = 0.11).
+Co-simulation is staggered (Gauss-Seidel, mechanics first): over the physics
+step [t, t + dt] the joint receives the FMU's effort at t (``__call__``, which
+also sets the valve from the state at t); then the FMU is advanced from t to
+t + dt with the joint's state at t + dt (``finish``). For the oil column this
+is symplectic Euler — the velocity is updated from the old pressure, the
+pressure from the new velocity — which conserves its energy. Feeding the FMU
+the state at t instead (Jacobi, forward Euler for the exchange) adds a
+negative damping of about omega dt / 2: zeta = -0.06 on the luff cylinders'
+~10 Hz mode at 2 ms, enough to outweigh the valve loop's damping at low boom
+angles.
 """
 
 from __future__ import annotations
@@ -54,6 +59,9 @@ class TorqueDrive:
 
     def __call__(self, t, q, qd, q_ref, qd_ref) -> float:
         return self._pid(q, qd, q_ref, qd_ref)
+
+    def finish(self, t, q, qd) -> None:
+        pass
 
     def close(self) -> None:
         pass
@@ -104,7 +112,7 @@ class ValveController:
     valve with no flow-pressure coefficient of its own; ours has one as soon
     as the spool opens."""
 
-    __slots__ = ("_inv_kv", "_w", "_kp", "_alpha", "_low")
+    __slots__ = ("_inv_kv", "_w", "_kp", "_alpha", "_low", "_low2")
 
     def __init__(self, *, displacement: float, inertia: float, volume_total_m3: float, bulk_modulus_pa: float,
                  flow_per_unit_m3_s: float, bandwidth_hz: float, dt: float, p_load0: float,
@@ -116,10 +124,16 @@ class ValveController:
         self._w = 2.0 * math.pi * bandwidth_hz
         self._alpha = min(1.0, PRESSURE_FEEDBACK_CORNER_FRACTION * omega_h * dt)
         self._low = p_load0
+        self._low2 = 0.0
 
     def __call__(self, q: float, q_ref: float, qd_ref: float, p_load: float) -> float:
+        # Two first-order high-passes in cascade: the feedback falls off with
+        # the square of frequency below the corner, so the drive stays stiff at
+        # the swing frequencies, a factor ~5 below the oil column.
         self._low += self._alpha * (p_load - self._low)
-        return _clip((qd_ref + self._w * (q_ref - q)) * self._inv_kv - self._kp * (p_load - self._low))
+        hp1 = p_load - self._low
+        self._low2 += self._alpha * (hp1 - self._low2)
+        return _clip((qd_ref + self._w * (q_ref - q)) * self._inv_kv - self._kp * (hp1 - self._low2))
 
 
 def _start_outputs(drive, coupling: FmuCoupling, columns: tuple[str, str]) -> None:
@@ -169,11 +183,14 @@ class SlewFmuDrive(_FmuDriveBase):
         self.valve = 0.0
 
     def __call__(self, t, q, qd, q_ref, qd_ref) -> float:
-        effort, p = self._effort, self._p
+        p = self._p
         self.valve = self._ctrl(q, q_ref, qd_ref, p[self._i0] - p[self._i1])
+        return self._effort
+
+    def finish(self, t, q, qd) -> None:
+        """Advance the FMU over [t, t + dt] with the joint's state at t + dt."""
         self._effort = self._cpl.advance(t, self._dt, position=q, rate=qd, valve=self.valve)
         self._p = self._cpl.pressure_values
-        return effort
 
 
 class LuffFmuDrive(_FmuDriveBase):
@@ -207,11 +224,15 @@ class LuffFmuDrive(_FmuDriveBase):
         self.valve = 0.0
 
     def __call__(self, t, q, qd, q_ref, qd_ref) -> float:
-        stroke, lever = self._kin(q)
-        effort, p = self._effort * lever, self._p
+        _, lever = self._kin(q)
+        p = self._p
         p_load = p[self._i0] - self._ratio * p[self._i1]
         # In stroke: position error lever * (q_ref - q), reference rate lever * qd_ref.
         self.valve = self._ctrl(0.0, lever * (q_ref - q), lever * qd_ref, p_load)
+        return self._effort * lever
+
+    def finish(self, t, q, qd) -> None:
+        """Advance the FMU over [t, t + dt] with the joint's state at t + dt."""
+        stroke, lever = self._kin(q)
         self._effort = self._cpl.advance(t, self._dt, position=stroke, rate=lever * qd, valve=self.valve)
         self._p = self._cpl.pressure_values
-        return effort

@@ -153,8 +153,8 @@ def replay(datasheet: Datasheet, log: MachineLog, options: ReplayOptions = Repla
             times, sr, srr, lr, lrr = (a.tolist() for a in (t_grid, slew_ref, slew_rate_ref, luff_ref, luff_rate_ref))
             k = 0
             start = _time.perf_counter()
+            state = twin.read()
             for i in range(n_steps):
-                state = twin.read()
                 q, qd = state.q, state.qd
                 t = times[i]
                 tau_slew = slew_drive(t, q[i_slew], qd[i_slew], sr[i], srr[i])
@@ -177,6 +177,10 @@ def replay(datasheet: Datasheet, log: MachineLog, options: ReplayOptions = Repla
                 if hoisting:
                     twin.set_paid_out_length(cable_ref[i])
                 twin.step(state, tau_slew, tau_luff)
+                state = twin.read()
+                q, qd = state.q, state.qd
+                slew_drive.finish(t, q[i_slew], qd[i_slew])
+                luff_drive.finish(t, q[i_luff], qd[i_luff])
             wall = _time.perf_counter() - start
             check()
         finally:

@@ -2,8 +2,10 @@
 
 The carriage and the boom are held by a stiff PD hold (20 Hz, critically
 damped): its stiffness seen at the boom tip is ~1e4 times the pendulum's
-restoring stiffness, so it shifts the swing frequency by < 1e-5 relative,
-and it stays inside the explicit step's stability limit.
+restoring stiffness, so it shifts the swing frequency by a few 1e-5
+(measured -3e-5 at 5 m, -1.4e-5 at 15 m; grabtwin.validation.rig holds
+harder where a case needs it), and it stays inside the explicit step's
+stability limit.
 """
 
 from __future__ import annotations

@@ -1,0 +1,165 @@
+"""Closed-form references of the validation suite, each with its source.
+
+Pure functions of plain numbers (SI, frequencies in Hz). The heavy rope with
+a rigid grab is in :mod:`grabtwin.validation.pendulum`; the twin's own
+discretised rope in :mod:`grabtwin.validation.chain`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy import optimize
+
+TWO_PI = 2.0 * math.pi
+
+
+def simple_pendulum_hz(length_m: float, gravity_m_s2: float) -> float:
+    """Point mass on a massless string, small oscillations: w^2 = g / l
+    (Thornton & Marion, *Classical Dynamics of Particles and Systems*,
+    sec. 4.4)."""
+    return math.sqrt(gravity_m_s2 / length_m) / TWO_PI
+
+
+def pendulum_amplitude_shift(amplitude_rad: float) -> float:
+    """Relative frequency change of a simple pendulum swinging at a finite
+    amplitude theta_0: the period grows by theta_0^2 / 16 to leading order
+    (ibid., the elliptic-integral period expanded)."""
+    return -amplitude_rad**2 / 16.0
+
+
+def string_and_body_hz(string_m: float, mass_kg: float, com_below_m: float, inertia_kg_m2: float,
+                       gravity_m_s2: float) -> tuple[float, float]:
+    """Rigid body (mass M, inertia I about its CoM, CoM c below the hook) on
+    a massless string of length L: the two modes of this double pendulum.
+
+    Linearised Lagrange equations in the string angle theta and the body
+    angle phi (both from the vertical; the double pendulum of two-degree-
+    of-freedom vibration theory, e.g. Meirovitch, *Fundamentals of
+    Vibrations*, 2001):
+
+        M L^2 theta'' + M L c phi''        + M g L theta = 0
+        M L c theta'' + (M c^2 + I) phi''  + M g c phi   = 0
+
+    whose frequency equation is quadratic in w^2:
+
+        L I w^4 - g (I + M c^2 + M L c) w^2 + M g^2 c = 0.
+
+    L -> 0 leaves the compound pendulum w^2 = M g c / (I + M c^2); I -> 0 the
+    simple pendulum of length L + c."""
+    big_l, m, c, i, g = string_m, mass_kg, com_below_m, inertia_kg_m2, gravity_m_s2
+    a = big_l * i
+    b = g * (i + m * c * c + m * big_l * c)
+    k = m * g * g * c
+    disc = math.sqrt(b * b - 4.0 * a * k)
+    # The smaller root in the cancellation-free form.
+    w1_sq = 2.0 * k / (b + disc)
+    w2_sq = (b + disc) / (2.0 * a)
+    return math.sqrt(w1_sq) / TWO_PI, math.sqrt(w2_sq) / TWO_PI
+
+
+def bar_with_end_mass_hz(stiffness_n_m: float, bar_mass_kg: float, end_mass_kg: float) -> float:
+    """Fundamental longitudinal mode of a uniform elastic bar (static
+    stiffness k = EA / L, mass m) fixed at one end and carrying a mass M at
+    the other: beta tan beta = m / M, w = beta sqrt(k / m) (longitudinal
+    vibration of a prismatic bar with a load at its end: Timoshenko, Young
+    & Weaver, *Vibration Problems in Engineering*; Rayleigh's approximation
+    is w^2 = k / (M + m / 3))."""
+    ratio = bar_mass_kg / end_mass_kg
+    beta = optimize.brentq(lambda b: b * math.tan(b) - ratio, 1e-12, 0.5 * math.pi - 1e-12, xtol=1e-15)
+    return beta * math.sqrt(stiffness_n_m / bar_mass_kg) / TWO_PI
+
+
+def series_support_factor(*, spring_n_m: float, mass_kg: float, support_mass_kg: float,
+                          support_stiffness_n_m: float, support_damping_n_s: float) -> float:
+    """How much a compliant support lowers a mass-spring frequency.
+
+    The mass on its spring hangs from a support that is itself a mass on a
+    spring and damper (a two-degree-of-freedom system, Den Hartog,
+    *Mechanical Vibrations*, ch. 3). Returns the damped frequency of the
+    lower mode over sqrt(k / m) of the rigidly supported mass."""
+    mass = np.diag([support_mass_kg, mass_kg])
+    damp = np.diag([support_damping_n_s, 0.0])
+    k, ks = spring_n_m, support_stiffness_n_m
+    stiff = np.array([[ks + k, -k], [-k, k]])
+    inv = np.linalg.inv(mass)
+    state = np.block([[np.zeros((2, 2)), np.eye(2)], [-inv @ stiff, -inv @ damp]])
+    eig = np.linalg.eigvals(state)
+    eig = eig[eig.imag > 0.0]
+    lower = eig[np.argmin(np.abs(eig))]
+    return float(lower.imag) / math.sqrt(k / mass_kg)
+
+
+def hydraulic_stiffness_nm_rad(*, displacement_m3_rad: float, bulk_modulus_pa: float, line_volume_m3: float,
+                               mech_efficiency: float = 1.0) -> float:
+    """Torsional stiffness of a motor between two closed lines of volume V
+    each: k_h = 2 beta D_m^2 / V, i.e. 4 beta D_m^2 / V_t with V_t = 2 V
+    (Merritt, *Hydraulic Control Systems*, 1967, ch. 6: the hydraulic spring
+    of a valve-controlled motor with the valve centred), times the
+    mechanical efficiency where the torque is eta D_m (p_a - p_b)."""
+    return 2.0 * bulk_modulus_pa * displacement_m3_rad**2 * mech_efficiency / line_volume_m3
+
+
+def merritt_hz(stiffness_nm_rad: float, inertia_kg_m2: float) -> float:
+    """omega_h = sqrt(k_h / J_t) (Merritt, ch. 6)."""
+    return math.sqrt(stiffness_nm_rad / inertia_kg_m2) / TWO_PI
+
+
+def staggered_coupling_shift(omega_rad_s: float, dt_s: float) -> float:
+    """Relative frequency error the twin's staggered co-simulation gives an
+    oil-column mode: the joint receives the pressure of the start of the step,
+    the FMU integrates the pressure with the rate at its end, so inertia and
+    oil spring are advanced by symplectic Euler: 2 sin(w_d dt / 2) = w dt,
+    w_d / w - 1 ~ +(w dt)^2 / 24, and no numerical damping."""
+    x = omega_rad_s * dt_s
+    return 2.0 * math.asin(0.5 * x) / x - 1.0
+
+
+def rotating_pendulum(length_m: float, radius_m: float, slew_rate_rad_s: float,
+                      gravity_m_s2: float) -> tuple[float, float, float]:
+    """Point mass on a massless string of length l hung at radius R from a
+    vertical axis that turns at Omega (the grab under a slewing boom).
+
+    Returns (alpha [rad], f_slow [Hz], f_fast [Hz]): the outward deflection of
+    the relative equilibrium (a conical pendulum, tan alpha = Omega^2 (R + l
+    sin alpha) / g) and the two frequencies of small oscillations about it,
+    seen from the turning boom.
+
+    Derivation (linearised Lagrange equations in the rotating frame; the
+    centrifugal potential -m Omega^2 r^2 / 2 and the gyroscopic term
+    m Omega (x y' - y x')): with x radial, y tangential displacements of the
+    mass from the suspension point and c = cos alpha,
+
+        (m / c^2) x'' - 2 m Omega y' + m (g / (l c^3) - Omega^2) x = 0
+        m y''         + 2 m Omega x' + m (g / (l c)   - Omega^2) y = 0
+
+    so  w^4 / c^2 - (k_x + k_y / c^2 + 4 Omega^2) w^2 + k_x k_y = 0  with
+    k_x = g / (l c^3) - Omega^2, k_y = g / (l c) - Omega^2. At R = 0 and to
+    first order in Omega it is the Foucault splitting w = sqrt(g / l) +- Omega
+    (Thornton & Marion, ch. 10, the Foucault pendulum at the pole). A rigid
+    grab with rotational inertia on a heavy rope has no such closed form;
+    the suite checks the point-like grab only."""
+    g, big_l, r, om = gravity_m_s2, length_m, radius_m, slew_rate_rad_s
+    if om == 0.0:
+        alpha = 0.0
+    else:
+        alpha = optimize.brentq(lambda a: math.tan(a) - om * om * (r + big_l * math.sin(a)) / g,
+                                0.0, 0.5 * math.pi - 1e-9, xtol=1e-15)
+    c = math.cos(alpha)
+    kx = g / (big_l * c**3) - om * om
+    ky = g / (big_l * c) - om * om
+    a = 1.0 / (c * c)
+    b = kx + a * ky + 4.0 * om * om
+    disc = math.sqrt(b * b - 4.0 * a * kx * ky)
+    slow = math.sqrt(2.0 * kx * ky / (b + disc))
+    fast = math.sqrt((b + disc) / (2.0 * a))
+    return alpha, slow / TWO_PI, fast / TWO_PI
+
+
+def piston_pressure_pa(*, force_n: float, cylinders: int, piston_area_m2: float, annulus_area_m2: float,
+                       rod_pressure_pa: float) -> float:
+    """Piston-side pressure that balances a cylinder force F shared by n
+    cylinders with the rod side at p_rod: p_piston A_p - p_rod A_r = F / n
+    (force balance on the piston)."""
+    return (force_n / cylinders + rod_pressure_pa * annulus_area_m2) / piston_area_m2
