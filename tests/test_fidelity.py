@@ -154,3 +154,16 @@ def test_bad_input_is_reported():
         fidelity({"a": [comp(0.1)]}, {"a": [comp(0.0)]})
     with pytest.raises(FidelityError, match="swing_band_hz must be"):
         fidelity(REAL, REAL, swing_band_hz=(0.4, 0.1))
+
+
+def test_a_weak_simulated_artefact_cannot_stand_in_for_the_recorded_swing():
+    """The simulated swing is 15 % off; a weak simulated component (1 % of
+    the power) happens to sit on the recorded swing. It must not count as
+    the swing's match: the strong one does, and FID shows the 15 %."""
+    from grabtwin.spectra.components import Component
+
+    real = {"slew_dp": [Component(0.154, 1.0, 0.01, 40.0)]}
+    sim = {"slew_dp": [Component(0.178, 1.0, 0.01, 40.0), Component(0.154, 0.1, 0.01, 20.0)]}
+    result = fidelity(real, sim)
+    assert result.matches[0].f_sim_hz == 0.178
+    assert result.fid == pytest.approx((1 - (0.178 - 0.154) / 0.154) ** 2, rel=1e-12)

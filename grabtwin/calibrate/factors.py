@@ -217,10 +217,43 @@ def load_factors(path: str | Path, datasheet: Datasheet) -> tuple[Factor, ...]:
     return factors_from_mapping(table, datasheet, source=str(path))
 
 
+def _largest_valid(datasheet: Datasheet, key: str, ballpark: float, end: float) -> float:
+    """The value nearest ``end`` on the way from the (valid) ballpark that the
+    datasheet's rules still accept (e.g. a centre of mass inside the grab)."""
+    from grabtwin.io.datasheet import DatasheetError, with_values
+
+    try:
+        with_values(datasheet, {key: end})
+        return end
+    except DatasheetError:
+        pass
+    good, bad = ballpark, end
+    for _ in range(40):  # bisection to ~1e-12 of the band
+        mid = 0.5 * (good + bad)
+        try:
+            with_values(datasheet, {key: mid})
+            good = mid
+        except DatasheetError:
+            bad = mid
+    return good
+
+
 def default_factors(datasheet: Datasheet) -> tuple[Factor, ...]:
-    """The packaged bands around the ballpark (default_factors.toml) for the uncertain parameters."""
+    """The packaged bands around the ballpark (default_factors.toml) for the
+    uncertain parameters. A default band is for any machine, so where one of
+    its ends breaks a rule of this machine's datasheet (a centre of mass below
+    the grab's bottom, say) the band stops at the last valid value instead of
+    failing; a user's factor file is taken as written and refused instead."""
+    from grabtwin.io.datasheet import flat_values
+
     resource = resources.files("grabtwin.calibrate").joinpath(DEFAULT_FACTORS_RESOURCE)
     table = tomllib.loads(resource.read_text(encoding="utf-8"))
+    values = flat_values(datasheet)
+    for key, spec in table.get("factors", {}).items():
+        if spec.get("relative") and key in values:
+            base = float(values[key])
+            low, high = (_largest_valid(datasheet, key, base, spec[end] * base) for end in ("low", "high"))
+            table["factors"][key] = {**spec, "low": low, "high": high, "relative": False}
     return factors_from_mapping(table, datasheet, source=f"grabtwin/calibrate/{DEFAULT_FACTORS_RESOURCE}")
 
 

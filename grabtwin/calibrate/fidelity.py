@@ -19,6 +19,13 @@ simulated component near a strong recorded mode to a weak neighbour and
 leave the strong mode unmatched, a needlessly low FID. A recorded component
 left without a partner counts df = 1.
 
+A simulated component may stand in for a recorded one only if it carries
+at least 1/MAX_POWER_SHARE_RATIO of the recorded one's share of its
+signal's oscillation power. Without that gate a weak simulated artefact can
+"match" the recorded swing while the simulated swing itself lies elsewhere:
+a calibration found FID 0.997 for a model whose swing was 15 % off, its
+dominant component left out of the score as an extra.
+
 Default weights (:func:`default_weights`), designed for calibrating the swing:
 
 * Every signal that has recorded components gets the same share. Signals are
@@ -53,6 +60,9 @@ from scipy.optimize import linear_sum_assignment
 from grabtwin.spectra.components import Component
 
 DEFAULT_SWING_SHARE = 0.8
+# Power shares, not amplitudes: 10 is an amplitude share a factor ~3 apart,
+# wide enough for a model that is still off before calibration.
+MAX_POWER_SHARE_RATIO = 10.0
 
 WeightSpec = None | Callable[[str, Component], float] | Mapping[str, Sequence[float]]
 
@@ -165,6 +175,12 @@ def _raw_weights(
     return out
 
 
+def _power_share(components: Sequence[Component]) -> np.ndarray:
+    power = np.array([c.amplitude for c in components], dtype=float) ** 2
+    total = power.sum()
+    return power / total if total > 0.0 else np.ones_like(power) / max(len(power), 1)
+
+
 def _match_signal(
     signal: str, real: Sequence[Component], sim: Sequence[Component], w: np.ndarray
 ) -> list[ComponentMatch]:
@@ -176,8 +192,11 @@ def _match_signal(
         # Gain, not loss: a recorded component left unpaired costs its whole
         # weight, which a loss matrix over pairs alone would not see.
         gain = w[:, None] * (1.0 - df) ** 2 + 1e-9 * (1.0 - df)
+        allowed = _power_share(sim)[None, :] * MAX_POWER_SHARE_RATIO >= _power_share(real)[:, None]
+        gain = np.where(allowed, gain, -1.0)
         rows, cols = linear_sum_assignment(gain, maximize=True)
-        partner = dict(zip(rows.tolist(), cols.tolist()))
+        # The assignment pairs as many as it can; a pair the gate forbids is no match.
+        partner = {r: c for r, c in zip(rows.tolist(), cols.tolist()) if allowed[r, c]}
     matches = []
     for i, fr in enumerate(f_real):
         j = partner.get(i)

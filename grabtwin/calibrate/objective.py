@@ -1,0 +1,239 @@
+"""The calibration objective: candidate datasheet values -> FID of the twin against the recordings.
+
+For each recorded log the objective replays the log on the twin built from
+the candidate datasheet (``with_values``), takes the oscillation components
+of the simulated log over the *recorded* log's longest free segment (both are
+analysed over the same window, so a frequency difference is the model's, not
+the window's), and scores them against the recorded components with
+:func:`grabtwin.calibrate.fidelity.fidelity`.
+
+Several logs (one machine at several cable lengths or motions) are combined
+by the mean of their FIDs. Each log's FID is already normalised to 1 and each
+log is one experiment of equal standing, the way the FID itself gives every
+signal an equal share; the mean keeps that, stays a smooth function of the
+simulated frequencies (a min would hand the optimiser the kinks of whichever
+log is worst), and is the FID of the pooled component set with every log's
+weights scaled by 1/n. A product or a power-weighted pool would let one long,
+strong log drown a short one at another cable length, which is the log that
+pins the pendulum length down.
+
+The objective is a frozen dataclass of paths and settings, so it pickles to
+worker processes cheaply. Each worker loads the logs and computes the
+recorded components once (they do not depend on the candidate) and keeps
+them in a per-instance cache that is never pickled.
+
+A candidate the datasheet rejects (``DatasheetError``), a replay that
+diverges or a simulated log without components raises: the calibration
+machinery records the run as failed with that error and goes on.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from grabtwin.calibrate.factors import Factor
+from grabtwin.calibrate.fidelity import FidelityResult, fidelity
+from grabtwin.io.datasheet import Datasheet, with_values
+from grabtwin.spectra import DEFAULT_SIGNALS, Component
+
+__all__ = [
+    "ObjectiveError",
+    "RecordedLog",
+    "ReplayObjective",
+    "factors_unused_by",
+    "keys_unused_by",
+]
+
+
+class ObjectiveError(RuntimeError):
+    """One evaluation of the objective failed (message names the log and the cause)."""
+
+
+# Datasheet keys that only the hydraulic FMUs read. With ideal drives
+# (hydraulics 'none') the pressures are equivalents of the drive effort
+# (grabtwin.twin.pressures: displacement, gear, efficiency, areas, lever arm,
+# supply/tank level), so oil stiffness, line volumes, leakage, relief and
+# valve data cannot change a replay; with 'slew' the luff drive is still ideal.
+_SLEW_FMU_ONLY = (
+    "line_volume_m3", "bulk_modulus_pa", "leakage_m3_s_pa", "relief_pressure_pa",
+    "valve_rated_flow_m3_s", "valve_rated_dp_pa", "valve_time_constant_s",
+)
+_LUFF_FMU_ONLY = (
+    "line_volume_m3", "bulk_modulus_pa", "supply_pressure_pa", "relief_pressure_pa",
+    "valve_rated_flow_m3_s", "valve_rated_dp_pa", "valve_time_constant_s",
+)
+
+
+# With an ideal slew drive the tracking loop makes the carriage follow the
+# log kinematically: its inertia, friction and damping change the drive
+# torque's level and transients, not the oscillation frequencies the fidelity
+# scores (measured: <= 0.06 % on the swing over their whole default bands).
+_CARRIAGE_KEYS = (
+    "upper_carriage.slew_inertia_kg_m2", "upper_carriage.slew_friction_nm", "upper_carriage.slew_damping_nm_s",
+)
+
+
+def keys_unused_by(hydraulics: str) -> frozenset[str]:
+    """Datasheet keys ("section.key") that cannot change the fidelity of a
+    replay with this hydraulics mode: never read, or (the carriage's with an
+    ideal slew drive) read without effect on the frequencies."""
+    slew = {f"slew_drive.{k}" for k in _SLEW_FMU_ONLY}
+    luff = {f"luff_drive.{k}" for k in _LUFF_FMU_ONLY}
+    if hydraulics == "none":
+        return frozenset(slew | luff | set(_CARRIAGE_KEYS))
+    if hydraulics == "slew":
+        return frozenset(luff)
+    if hydraulics == "full":
+        return frozenset()
+    raise ValueError(f"hydraulics: {hydraulics!r} is not one of none, slew, full")
+
+
+def factors_unused_by(factors: Sequence[Factor], hydraulics: str) -> tuple[Factor, ...]:
+    """The factors a replay with this hydraulics mode cannot see (calibrating them is noise)."""
+    unused = keys_unused_by(hydraulics)
+    return tuple(f for f in factors if f.key in unused)
+
+
+@dataclass(frozen=True, eq=False)
+class RecordedLog:
+    """A recorded log prepared for scoring: the log, its analysis window and its components."""
+
+    path: str
+    log: Any  # grabtwin.io.machine_log.MachineLog
+    segment: tuple[float, float]
+    components: dict[str, list[Component]]
+
+    @property
+    def name(self) -> str:
+        return Path(self.path).name
+
+
+def _components_json(result: FidelityResult) -> list[dict[str, Any]]:
+    return [
+        {
+            "signal": m.signal,
+            "f_real_hz": m.f_real_hz,
+            "f_sim_hz": m.f_sim_hz,
+            "weight": m.weight,
+            "df": m.df,
+        }
+        for m in result.matches
+    ]
+
+
+@dataclass(frozen=True)
+class ReplayObjective:
+    """``objective(params) -> (fid, components)`` for :func:`run_calibration`.
+
+    ``datasheet``: the ballpark machine; a candidate is ``with_values(datasheet, params)``.
+    ``log_paths``: the recorded logs (CSV/Parquet), all of this machine.
+    ``options``: the replay options (backend, hydraulics, step, rope segments ...).
+    ``signals``: the signals whose components are compared.
+    ``swing_band_hz``: shapes the FID's default weights (see fidelity); None: power weights.
+
+    Returns the mean FID over the logs and, as components, a JSON-able
+    ``{"logs": [{"log", "fid", "segment_s", "matches": [{signal, f_real_hz,
+    f_sim_hz, weight, df}, ...]}, ...]}``; each log's weights sum to 1.
+    """
+
+    datasheet: Datasheet
+    log_paths: tuple[str, ...]
+    options: Any  # grabtwin.twin.replay.ReplayOptions
+    signals: tuple[str, ...] = DEFAULT_SIGNALS
+    swing_band_hz: tuple[float, float] | None = None
+    # Worker-local cache of the recorded logs and their components; not part
+    # of the objective's identity and never pickled (each worker builds its own).
+    _recorded: dict = field(default_factory=dict, init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        if not self.log_paths:
+            raise ValueError("ReplayObjective needs at least one recorded log")
+        if isinstance(self.log_paths, (str, Path)):
+            raise TypeError(f"log_paths must be a sequence of paths, got the single path {self.log_paths!r}")
+        object.__setattr__(self, "log_paths", tuple(str(p) for p in self.log_paths))
+        object.__setattr__(self, "signals", tuple(self.signals))
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = {k: v for k, v in self.__dict__.items() if k != "_recorded"}
+        return state
+
+    def __setstate__(self, state: Mapping[str, Any]) -> None:
+        for k, v in state.items():
+            object.__setattr__(self, k, v)
+        object.__setattr__(self, "_recorded", {})
+
+    # -- recorded side (once per worker) ------------------------------------
+    def recorded(self) -> list[RecordedLog]:
+        """The recorded logs with their free segment and components (cached)."""
+        from grabtwin.io.machine_log import read_log
+        from grabtwin.spectra import longest_free_segment, signal_components
+
+        out = []
+        for path in self.log_paths:
+            rec = self._recorded.get(path)
+            if rec is None:
+                log = read_log(path)
+                columns = dict(log.columns)
+                try:
+                    segment = longest_free_segment(columns)
+                    comps = signal_components(columns, self.signals, segment=segment)
+                except ValueError as exc:
+                    raise ValueError(f"{path}: cannot analyse the recorded log: {exc}") from None
+                if not any(comps.values()):
+                    raise ValueError(
+                        f"{path}: the recorded log has no oscillation components in its free segment "
+                        f"{segment[0]:.1f}-{segment[1]:.1f} s; there is nothing to calibrate against"
+                    )
+                rec = RecordedLog(path=path, log=log, segment=segment, components=comps)
+                self._recorded[path] = rec
+            out.append(rec)
+        return out
+
+    # -- one log -------------------------------------------------------------
+    def simulate(self, datasheet: Datasheet, recorded: RecordedLog):
+        """Replay one recorded log on ``datasheet``; returns the ReplayResult."""
+        from grabtwin.twin.replay import replay
+
+        try:
+            return replay(datasheet, recorded.log, self.options)
+        except Exception as exc:
+            first = (str(exc).splitlines() or [""])[0]
+            raise ObjectiveError(f"{recorded.name}: replay failed: {type(exc).__name__}: {first}") from exc
+
+    def score(self, sim_columns: Mapping[str, Any], recorded: RecordedLog) -> FidelityResult:
+        """FID of a simulated log of ``recorded`` over the recorded log's segment."""
+        from grabtwin.spectra import signal_components
+
+        try:
+            sim = signal_components(sim_columns, self.signals, segment=recorded.segment)
+        except ValueError as exc:
+            raise ObjectiveError(f"{recorded.name}: simulated log cannot be analysed: {exc}") from exc
+        return fidelity(recorded.components, sim, swing_band_hz=self.swing_band_hz)
+
+    def evaluate_log(self, datasheet: Datasheet, recorded: RecordedLog) -> FidelityResult:
+        return self.score(self.simulate(datasheet, recorded).columns, recorded)
+
+    def candidate(self, params: Mapping[str, float]) -> Datasheet:
+        """The candidate datasheet; raises DatasheetError for invalid values."""
+        return with_values(self.datasheet, {k: float(v) for k, v in params.items()})
+
+    # -- the objective -------------------------------------------------------
+    def __call__(self, params: Mapping[str, float]) -> tuple[float, dict[str, Any]]:
+        datasheet = self.candidate(params)
+        per_log = []
+        for rec in self.recorded():
+            result = self.evaluate_log(datasheet, rec)
+            per_log.append(
+                {
+                    "log": rec.name,
+                    "fid": result.fid,
+                    "segment_s": [float(rec.segment[0]), float(rec.segment[1])],
+                    "matches": _components_json(result),
+                }
+            )
+        fid = math.fsum(p["fid"] for p in per_log) / len(per_log)
+        return fid, {"logs": per_log}
