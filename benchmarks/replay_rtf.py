@@ -45,7 +45,7 @@ def main() -> None:
             r = replay(ds, log, ReplayOptions(backend=backend, model=ModelOptions(segments=n), hydraulics=h))
             rtf[(backend, n, h)].append(r.real_time_factor)
     print(f"log {args.log} ({log.time[-1] - log.time[0]:.0f} s), dt 2 ms, one core, median of {args.repeats}")
-    print(f"| backend | segments | hydraulics | RTF median | min | max | vs none |")
+    print("| backend | segments | hydraulics | RTF median | min | max | vs none |")
     print("|---|---|---|---|---|---|---|")
     for (backend, n, h), values in rtf.items():
         label = "default" if n is None else str(n)
