@@ -100,7 +100,7 @@ class ValveController:
 
     Rate feedforward and proportional position feedback through the valve's
     no-load gain K_v, and dynamic (high-passed) load-pressure feedback, which
-    acts like a flow-pressure coefficient K_ce = k_p Q_u / p_s and damps the
+    acts like a flow-pressure coefficient K_ce = k_p Q_u and damps the
     hydraulic mode (Merritt, sec. 6.3: zeta_h = (K_ce / D) sqrt(beta J / V_t)).
     A critically centred valve holds a static load with the spool at null, so
     no integrator is needed.
