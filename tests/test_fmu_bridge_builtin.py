@@ -113,3 +113,28 @@ def test_invalid_parameter_is_reported_by_the_fmu_and_the_instance_freed(cache_d
     assert any("bulk_modulus_pa" in m for m in info.value.log_messages), info.value.log_messages
     assert freed == [1]
     assert list(tmp_path.glob("grabtwin-fmu-*")) == []
+
+
+def test_single_call_exchange_gives_the_same_steps_as_three_ctypes_calls(monkeypatch):
+    """The compiled exchange (grabtwin/fmu_bridge/exchange.c) is an
+    optimisation only: the same inputs give bit-identical outputs to the
+    plain set/doStep/get path, which is used where no compiler is found."""
+    import grabtwin.fmu_bridge.coupling as coupling_module
+    from grabtwin.fmu_bridge.fastpath import fmi2_exchange
+
+    assert fmi2_exchange() is not None  # gcc is here: the fast path must build
+    values = flat_values(load_datasheet(SAMPLE_DATASHEET))
+    mapping = load_mapping(builtin_mapping_path("slew_drive"))
+
+    def run():
+        with FmuCoupling(mapping, datasheet_values=values, step_size_s=1e-3,
+                         twin_values={"p_slew_a": 5e6, "p_slew_b": 5e6}) as c:
+            fast = c._fast is not None
+            outs = [(c.advance(k * 1e-3, 1e-3, rate=0.01 * k, valve=0.3), *c.pressure_values) for k in range(200)]
+        return fast, outs
+
+    fast, with_exchange = run()
+    monkeypatch.setattr(coupling_module, "fmi2_exchange", lambda: None)
+    plain, without = run()
+    assert fast and not plain
+    assert with_exchange == without

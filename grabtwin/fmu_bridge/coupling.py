@@ -25,6 +25,7 @@ import fmpy
 from fmpy.fmi1 import FMICallException
 
 from .binding import BoundMapping, bind_mapping, resolve_parameters
+from .fastpath import fmi2_exchange
 from .errors import FmuError
 from .mapping import INPUT_SIGNALS, FmuMapping
 
@@ -190,10 +191,16 @@ class FmuCoupling:
         self._fmi2 = b.fmi_major == "2"
         self._time_tolerance_s = _TIME_TOLERANCE_STEPS * self.step_size_s
         self._checked_dt = math.nan  # never equal: the first dt is checked
+        self._fast = None
         if b.fmi_major == "2":
             self._c_set = s.dll.fmi2SetReal
             self._c_get = s.dll.fmi2GetReal
             self._c_step = s.dll.fmi2DoStep
+            fast = fmi2_exchange()
+            if fast is not None:
+                ptr = ctypes.c_void_p
+                self._fast = fast
+                self._fast_fns = tuple(ctypes.cast(f, ptr) for f in (self._c_set, self._c_step, self._c_get))
         else:
             self._c_set = s.dll.fmi3SetFloat64
             self._c_get = s.dll.fmi3GetFloat64
@@ -327,6 +334,16 @@ class FmuCoupling:
             buf[i] = x
             i += 1
         comp = self._component
+        if self._fast is not None:
+            code = self._fast(comp, *self._fast_fns, self._vr_in, i, buf, self._vr_out, self._n_out,
+                              self._val_out, t, dt)
+            self._time_s = t + dt
+            if code:
+                self._exchange_failed(code, t)
+            out = self._val_out
+            self.effort = out[0] * self._effort_factor
+            self.pressure_values = [out[k] * f for _, k, f in self._pressure_plan]
+            return self.effort
         if self._fmi2:
             if i:
                 st = self._c_set(comp, self._vr_in, i, buf)
@@ -358,6 +375,13 @@ class FmuCoupling:
                 f"{self.fmu_path}: FMU cannot handle a variable step; dt={dt!r} s, step size {self.step_size_s!r} s"
             )
         self._checked_dt = dt
+
+    def _exchange_failed(self, code: int, t: float):
+        stage, status = divmod(code, 16)
+        if stage == 4:
+            self._read_raw(t + self.step_size_s)  # reports the non-finite outputs by name
+        what = {1: "fmi2SetReal (inputs)", 2: "fmi2DoStep", 3: "getting outputs"}.get(stage, "the exchange")
+        self._fail(what, status, t)
 
     def _read_raw(self, t: float) -> None:
         out = self._val_out
