@@ -10,7 +10,6 @@ stability limit.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -19,12 +18,9 @@ from grabtwin.io.datasheet import Datasheet
 from grabtwin.model.parameters import (
     MechanicalModel,
     ModelOptions,
-    luff_inertia_about_pivot_kg_m2,
-    slew_inertia_about_axis_kg_m2,
-    static_luff_torque_nm,
 )
-from grabtwin.twin.machine import Twin
 from grabtwin.validation.pendulum import HangingGrab
+from grabtwin.validation.rig import Pose, luff_hold, run_rig, slew_hold
 
 HOLD_BANDWIDTH_HZ = 20.0
 
@@ -63,25 +59,9 @@ def free_swing(
     options: ModelOptions = ModelOptions(bending_damping_ratio=0.0),
     sample_every: int = 5,
 ) -> SwingRecord:
-    with Twin(datasheet, cable_length_m, backend=backend, timestep_s=timestep_s, options=options) as twin:
-        m = twin.model
-        twin.place(0.0, luff_rad, swing_rad=swing_rad)
-        w = 2.0 * math.pi * HOLD_BANDWIDTH_HZ
-        j_slew = slew_inertia_about_axis_kg_m2(m, luff_rad)
-        j_luff = luff_inertia_about_pivot_kg_m2(m)
-        hold_luff = static_luff_torque_nm(m, luff_rad)
-        n = int(round(duration_s / timestep_s))
-        times, coms = [], []
-        i_s, i_l = twin.i_slew, twin.i_luff
-        for i in range(n + 1):
-            st = twin.read()
-            if i % sample_every == 0:
-                times.append(i * timestep_s)
-                coms.append(twin.grab_com())
-                if i % (100 * sample_every) == 0:
-                    twin.backend.check()
-            tau_s = j_slew * (w * w * (0.0 - st.q[i_s]) - 2.0 * w * st.qd[i_s])
-            tau_l = hold_luff + j_luff * (w * w * (luff_rad - st.q[i_l]) - 2.0 * w * st.qd[i_l])
-            twin.step(st, tau_s, tau_l)
-        twin.backend.check()
-    return SwingRecord(np.array(times), np.array(coms), m)
+    """Free swing from a straight rope-and-grab deflection, slew and luff held
+    (grabtwin.validation.rig's default holds, HOLD_BANDWIDTH_HZ)."""
+    rec = run_rig(datasheet, cable_length_m, Pose(luff_rad, swing_rad=swing_rad), backend=backend,
+                  duration_s=duration_s, timestep_s=timestep_s, options=options,
+                  slew=slew_hold(HOLD_BANDWIDTH_HZ), luff=luff_hold(HOLD_BANDWIDTH_HZ), sample_every=sample_every)
+    return SwingRecord(rec.time_s, rec.grab_com_m, rec.model)

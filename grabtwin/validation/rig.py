@@ -1,7 +1,7 @@
 """Test rig for the validation cases: the twin with its joints held or driven.
 
-A generalisation of :func:`grabtwin.validation.free_swing.free_swing` for
-the cases that need more than a fixed pose: a slew reference turning at a
+The loop behind :func:`grabtwin.validation.free_swing.free_swing` (both
+joints held) and the cases that need more than a fixed pose: a slew reference turning at a
 constant rate, a stiffer hold (the axial bounce sees the hold's vertical
 compliance at the boom tip), an initial rope stretch offset, and drives
 other than the hold (the slew FMU with its valve centred, the hydraulic
