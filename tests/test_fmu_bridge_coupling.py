@@ -172,7 +172,8 @@ def test_sign_reverses_rate_and_effort(supplier_slew_fmu, datasheet_values, tmp_
     assert out.pressures["p_slew_a"] == pytest.approx(p_a, rel=RTOL)
 
 
-def test_unmapped_signal_is_ignored_and_mapped_one_required(supplier_slew_fmu, datasheet_values, tmp_path):
+def test_unmapped_signal_is_ignored_and_mapped_one_required(supplier_slew_fmu, datasheet_values, tmp_path,
+                                                            exchange_path):
     mapping = slew_mapping(tmp_path, supplier_slew_fmu)
     with open_slew(mapping, datasheet_values, tmp_path) as a, open_slew(mapping, datasheet_values, tmp_path) as b:
         # position is not mapped: passing it changes nothing
@@ -310,6 +311,18 @@ effort = {{ variable = "torque", unit = "N.m" }}
 """
 
 
+@pytest.fixture(params=["compiled", "ctypes"])
+def exchange_path(request, monkeypatch):
+    """Both ways the bridge exchanges with an FMI 2.0 FMU: the compiled single
+    call (grabtwin/fmu_bridge/exchange.c) and the plain ctypes calls used where
+    no compiler is found. Failures must read the same through either."""
+    import grabtwin.fmu_bridge.coupling as coupling_module
+
+    if request.param == "ctypes":
+        monkeypatch.setattr(coupling_module, "fmi2_exchange", lambda: None)
+    return request.param
+
+
 @pytest.mark.parametrize("valve, status, logged, freed", [
     # the slave returns False: pythonfmu reports Discard; terminated and freed
     (1.5, "Discard", "valve command 150 percent exceeds the rated range", 1),
@@ -317,9 +330,11 @@ effort = {{ variable = "torque", unit = "N.m" }}
     # at all, not even fmi2FreeInstance; only the extracted files go
     (-1.5, "Fatal", "ValueError('valve command -150 percent is below the rated range')", 0),
 ])
-def test_do_step_failure_raises_with_fmu_log(failing_fmu, tmp_path, instance_counter, valve, status, logged, freed):
+def test_do_step_failure_raises_with_fmu_log(failing_fmu, tmp_path, instance_counter, exchange_path, valve, status,
+                                            logged, freed):
     mapping = slew_mapping(tmp_path, failing_fmu, text=FAILING_MAPPING)
     c = FmuCoupling(mapping, datasheet_values={}, step_size_s=DT, work_dir=tmp_path)
+    assert (c._fast is not None) == (exchange_path == "compiled")
     out = c.step(0.0, DT, valve=0.5)
     assert out.effort == pytest.approx(50.0 * DT, rel=RTOL)  # 50 % integrated over one step
     with pytest.raises(FmuError) as info:
@@ -334,6 +349,17 @@ def test_do_step_failure_raises_with_fmu_log(failing_fmu, tmp_path, instance_cou
     with pytest.raises(RuntimeError, match="closed"):
         c.step(2 * DT, DT, valve=0.0)
     c.close()  # idempotent after a failure
+
+
+def test_non_finite_output_is_refused_and_the_instance_freed(failing_fmu, tmp_path, instance_counter, exchange_path):
+    mapping = slew_mapping(tmp_path, failing_fmu, text=FAILING_MAPPING)
+    c = FmuCoupling(mapping, datasheet_values={}, step_size_s=DT, work_dir=tmp_path)
+    c.advance(0.0, DT, valve=0.5)
+    with pytest.raises(FmuError, match=r"non-finite output at t=0\.002 s: \{'torque': nan\}"):
+        c.advance(DT, DT, valve=0.42)
+    # the FMU reported OK, so it is terminated and freed like after a Discard
+    assert c.closed and instance_counter == {"instantiate": 1, "free": 1}
+    assert list(tmp_path.glob("grabtwin-fmu-*")) == []
 
 
 def test_initialisation_failure_raises_with_fmu_log(supplier_slew_fmu, datasheet_values, tmp_path, instance_counter):

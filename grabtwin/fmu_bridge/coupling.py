@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import ctypes
 import math
+import numbers
 import shutil
+import struct
 import tempfile
 import weakref
 import zipfile
@@ -25,8 +27,17 @@ import fmpy
 from fmpy.fmi1 import FMICallException
 
 from .binding import BoundMapping, bind_mapping, resolve_parameters
-from .fastpath import fmi2_exchange
 from .errors import FmuError
+from .fastpath import (
+    OUTPUTS_OFFSET,
+    STAGE_GET,
+    STAGE_NON_FINITE_INPUT,
+    STAGE_NON_FINITE_OUTPUT,
+    STAGE_SET,
+    STAGE_STEP,
+    Fmi2Exchange,
+    fmi2_exchange,
+)
 from .mapping import INPUT_SIGNALS, FmuMapping
 
 _STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
@@ -198,9 +209,11 @@ class FmuCoupling:
             self._c_step = s.dll.fmi2DoStep
             fast = fmi2_exchange()
             if fast is not None:
-                ptr = ctypes.c_void_p
-                self._fast = fast
-                self._fast_fns = tuple(ctypes.cast(f, ptr) for f in (self._c_set, self._c_step, self._c_get))
+                self._fast = Fmi2Exchange(
+                    fast, _address(self._component), (self._c_set, self._c_step, self._c_get),
+                    vr_in=[x.value_reference for x in b.inputs], in_signal=[k for k, _ in self._in_plan],
+                    in_factor=[f for _, f in self._in_plan], vr_out=[x.value_reference for x in outputs],
+                    out_factor=[self._effort_factor] + [f for _, _, f in self._pressure_plan])
         else:
             self._c_set = s.dll.fmi3SetFloat64
             self._c_get = s.dll.fmi3GetFloat64
@@ -317,6 +330,20 @@ class FmuCoupling:
             raise ValueError(f"{self.fmu_path}: step at t={t!r} s but the FMU is at {self._time_s!r} s")
         if dt != self._checked_dt:
             self._check_dt(dt)
+        fast = self._fast
+        if fast is not None:
+            try:
+                fast.write(fast.io, 0, t, dt, position, rate, valve)
+            except struct.error:  # None or not a number: NaN, which a mapped input refuses
+                fast.write(fast.io, 0, t, dt, *(_number_or_nan(v) for v in (position, rate, valve)))
+            code = fast.call(fast.plan)
+            if code:
+                self._exchange_failed(code, t, (position, rate, valve))
+            self._time_s = t + dt
+            out = fast.read(fast.io, OUTPUTS_OFFSET)
+            self.effort = out[0]
+            self.pressure_values = out[1:]
+            return self.effort
         signals = (position, rate, valve)
         buf = self._val_in
         i = 0
@@ -327,23 +354,10 @@ class FmuCoupling:
             except TypeError:
                 x = math.nan
             if x - x != 0.0:  # NaN or infinite (or None): the FMU must never see it
-                raise ValueError(
-                    f"{self.fmu_path}: input {INPUT_SIGNALS[k]!r} (mapped in {self.mapping.source}) "
-                    f"is {v!r} at t={t!r} s; it must be a finite number"
-                )
+                self._bad_input(k, v, t)
             buf[i] = x
             i += 1
         comp = self._component
-        if self._fast is not None:
-            code = self._fast(comp, *self._fast_fns, self._vr_in, i, buf, self._vr_out, self._n_out,
-                              self._val_out, t, dt)
-            self._time_s = t + dt
-            if code:
-                self._exchange_failed(code, t)
-            out = self._val_out
-            self.effort = out[0] * self._effort_factor
-            self.pressure_values = [out[k] * f for _, k, f in self._pressure_plan]
-            return self.effort
         if self._fmi2:
             if i:
                 st = self._c_set(comp, self._vr_in, i, buf)
@@ -376,12 +390,25 @@ class FmuCoupling:
             )
         self._checked_dt = dt
 
-    def _exchange_failed(self, code: int, t: float):
-        stage, status = divmod(code, 16)
-        if stage == 4:
-            self._read_raw(t + self.step_size_s)  # reports the non-finite outputs by name
-        what = {1: "fmi2SetReal (inputs)", 2: "fmi2DoStep", 3: "getting outputs"}.get(stage, "the exchange")
-        self._fail(what, status, t)
+    def _bad_input(self, k: int, v, t: float):
+        raise ValueError(
+            f"{self.fmu_path}: input {INPUT_SIGNALS[k]!r} (mapped in {self.mapping.source}) "
+            f"is {v!r} at t={t!r} s; it must be a finite number"
+        )
+
+    def _exchange_failed(self, code: int, t: float, signals: tuple):
+        stage, detail = divmod(code, 16)
+        if stage == STAGE_NON_FINITE_INPUT:
+            self._bad_input(detail, signals[detail], t)  # nothing reached the FMU
+        if stage == STAGE_NON_FINITE_OUTPUT:
+            self._non_finite_outputs(self._fast.values_out, t + self.step_size_s)
+        what = {STAGE_SET: "fmi2SetReal (inputs)", STAGE_STEP: "fmi2DoStep", STAGE_GET: "getting outputs"}
+        self._fail(what.get(stage, "the exchange"), detail, t)
+
+    def _non_finite_outputs(self, out, t: float):
+        values = {self.bound.effort.map.variable: out[0]}
+        values.update({b.map.variable: out[i + 1] for i, b in enumerate(self.bound.pressures)})
+        self._abort(f"non-finite output at t={t!r} s: {values}", _DISCARD)
 
     def _read_raw(self, t: float) -> None:
         out = self._val_out
@@ -395,11 +422,9 @@ class FmuCoupling:
         for i in range(self._n_out):
             total += out[i]
         if total - total != 0.0:  # some output is NaN or infinite
-            values = {self.bound.effort.map.variable: out[0]}
-            values.update({b.map.variable: out[i + 1] for i, b in enumerate(self.bound.pressures)})
-            self._abort(f"non-finite output at t={t!r} s: {values}", _DISCARD)
+            self._non_finite_outputs(out, t)
         self.effort = out[0] * self._effort_factor
-        self.pressure_values = [out[i] * f for _, i, f in self._pressure_plan]
+        self.pressure_values = tuple(out[i] * f for _, i, f in self._pressure_plan)
 
     @property
     def pressure_columns(self) -> tuple[str, ...]:
@@ -433,6 +458,20 @@ class FmuCoupling:
 
     def _log_fmi3(self, env, status, category, message) -> None:
         self._messages.append(f"[{_label(status)}] {_text(category)}: {_text(message)}")
+
+
+def _number_or_nan(v) -> float:
+    return float(v) if isinstance(v, numbers.Real) else math.nan
+
+
+def _address(handle) -> int:
+    """An FMI instance handle (a ctypes pointer or an int) as an address."""
+    if isinstance(handle, int):
+        return handle
+    value = ctypes.cast(handle, ctypes.c_void_p).value
+    if value is None:
+        raise ValueError("the FMU returned a null instance")
+    return value
 
 
 def _label(status: int) -> str:
