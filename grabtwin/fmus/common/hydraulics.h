@@ -41,7 +41,7 @@
  *    between the chambers is the cross-port leakage g (p_0 - p_1); it is
  *    resolved by Gauss-Seidel sweeps whose contraction factor
  *    g / (C/h + g) < 1 (sample: 1.65e-12 / 2.6e-8 = 6e-5) makes them
- *    converge in two sweeps.
+ *    converge in two sweeps, with an error bound that says when to stop.
  */
 #ifndef GRABTWIN_HYDRAULICS_H
 #define GRABTWIN_HYDRAULICS_H
@@ -117,15 +117,23 @@ static double hyd_signed_sqrt(double dp, double dp_lin, double *slope)
 }
 
 /* Flow through the valve into the chamber at pressure p and its derivative
- * with respect to p (<= 0). */
+ * with respect to p (<= 0). A critically centred spool opens at most one
+ * edge per chamber, so a closed edge is skipped rather than weighted by 0:
+ * that halves the square roots of the implicit solve. */
 static double hyd_valve_flow(const hyd_circuit_t *c, const hyd_chamber_t *ch, double p,
                              double *dq_dp)
 {
-    double s_in, s_out;
-    double r_in = hyd_signed_sqrt(c->p_supply - p, c->dp_lin, &s_in);
-    double r_out = hyd_signed_sqrt(p - c->p_tank, c->dp_lin, &s_out);
-    *dq_dp = -c->k_orifice * (ch->fill * s_in + ch->drain * s_out);
-    return c->k_orifice * (ch->fill * r_in - ch->drain * r_out);
+    double q = 0.0, slope = 0.0, s;
+    if (ch->fill != 0.0) {
+        q += ch->fill * hyd_signed_sqrt(c->p_supply - p, c->dp_lin, &s);
+        slope += ch->fill * s;
+    }
+    if (ch->drain != 0.0) {
+        q -= ch->drain * hyd_signed_sqrt(p - c->p_tank, c->dp_lin, &s);
+        slope += ch->drain * s;
+    }
+    *dq_dp = -c->k_orifice * slope;
+    return c->k_orifice * q;
 }
 
 /* Implicit residual of one chamber, with leakage conductance g to a
@@ -143,69 +151,72 @@ static double hyd_residual(const hyd_circuit_t *c, const hyd_chamber_t *ch, doub
  * p_guess. A solution at a bound is the ideal relief (upper) or make-up
  * (lower) valve holding the pressure. Returns 0 on success, -1 if the
  * safeguarded iteration did not converge (only possible with non-finite
- * numbers, which the caller reports). */
+ * numbers, which the caller reports).
+ *
+ * The bracket starts as [tank, relief] with neither end evaluated: a bound
+ * is only evaluated when Newton heads past it, which is rare (a valve
+ * holding the pressure) and then decides at once whether the valve holds.
+ * Since df/dp >= C/h > 0 and is bounded, Newton's steps towards a bound
+ * that holds stay finite, so that decision is always reached. */
 static int hyd_solve_chamber(const hyd_circuit_t *c, const hyd_chamber_t *ch, double g,
                              double p_other, double p_guess, double *p_out)
 {
     double lo = c->p_tank, hi = c->p_relief, df, df_bound;
-    double p = p_guess < lo ? lo : (p_guess > hi ? hi : p_guess);
+    int lo_bracketed = 0, hi_bracketed = 0; /* f(lo) < 0, f(hi) > 0 established */
+    double p = hyd_clamp(p_guess, lo, hi);
     double f = hyd_residual(c, ch, g, p_other, p, &df);
     int it;
 
-    if (!isfinite(f)) {
-        return -1;
-    }
-    if (f == 0.0) {
-        *p_out = p;
-        return 0;
-    }
-    /* f is increasing: the sign at the guess tells on which side the root
-     * lies, and the far bound tells whether a valve clamps it. */
-    if (f < 0.0) {
-        double f_hi = hyd_residual(c, ch, g, p_other, hi, &df_bound);
-        if (f_hi <= 0.0) {
-            *p_out = hi;
-            return 0;
-        }
-        lo = p;
-    } else {
-        double f_lo = hyd_residual(c, ch, g, p_other, lo, &df_bound);
-        if (f_lo >= 0.0) {
-            *p_out = lo;
-            return 0;
-        }
-        hi = p;
-    }
     for (it = 0; it < HYD_MAX_NEWTON_ITERATIONS; ++it) {
-        double step = f / df;
-        double p_next = p - step;
+        double step, p_next;
+        if (!isfinite(f)) {
+            return -1;
+        }
+        /* f is increasing: its sign tells on which side the root lies. */
+        if (f == 0.0 || (f < 0.0 && p == c->p_relief) || (f > 0.0 && p == c->p_tank)) {
+            *p_out = p;
+            return 0;
+        }
+        if (f < 0.0) {
+            lo = p;
+            lo_bracketed = 1;
+        } else {
+            hi = p;
+            hi_bracketed = 1;
+        }
+        step = f / df;
+        p_next = p - step;
         if (fabs(step) <= c->tolerance) {
             /* Converged; the last Newton step is taken, not bisected away,
              * even where rounding puts it a hair outside the bracket. */
             *p_out = hyd_clamp(p_next, lo, hi);
             return 0;
         }
-        if (!(p_next > lo && p_next < hi)) {
+        if (p_next >= hi) {
+            if (!hi_bracketed) {
+                if (hyd_residual(c, ch, g, p_other, hi, &df_bound) <= 0.0) {
+                    *p_out = hi; /* the relief valve holds */
+                    return 0;
+                }
+                hi_bracketed = 1;
+            }
             p_next = 0.5 * (lo + hi); /* Newton left the bracket: bisect */
+        } else if (p_next <= lo) {
+            if (!lo_bracketed) {
+                if (hyd_residual(c, ch, g, p_other, lo, &df_bound) >= 0.0) {
+                    *p_out = lo; /* the make-up valve holds */
+                    return 0;
+                }
+                lo_bracketed = 1;
+            }
+            p_next = 0.5 * (lo + hi);
         }
-        if (hi - lo <= c->tolerance) {
+        if (lo_bracketed && hi_bracketed && hi - lo <= c->tolerance) {
             *p_out = p_next;
             return 0;
         }
         p = p_next;
         f = hyd_residual(c, ch, g, p_other, p, &df);
-        if (!isfinite(f)) {
-            return -1;
-        }
-        if (f == 0.0) {
-            *p_out = p;
-            return 0;
-        }
-        if (f < 0.0) {
-            lo = p;
-        } else {
-            hi = p;
-        }
     }
     return -1;
 }
@@ -213,11 +224,27 @@ static int hyd_solve_chamber(const hyd_circuit_t *c, const hyd_chamber_t *ch, do
 /* One backward-Euler sub-step of both chambers, coupled by leakage g from
  * chamber 0 to chamber 1. p[] holds the pressures at the start of the
  * sub-step on entry (equal to ch[i].p_old) and at its end on return.
- * Returns 0 on success, -1 on a failed solve. */
+ * dp[] holds the change over the previous sub-step (zeros for the first of
+ * a communication step) and is updated: repeating it is the starting guess,
+ * within a few pascal of the solution on smooth pressure histories, so
+ * Newton starts where it would otherwise arrive after one step. Returns 0
+ * on success, -1 on a failed solve.
+ *
+ * Stopping rule: chamber i's solution moves by at most
+ * c_i = g / (C_i/h + g) times any change of the other pressure (df_i/dp_i
+ * >= C_i/h + g, df_i/dp_other = -g; clamping to a bound only shrinks
+ * moves). A sweep solves chamber 0 against the value p_1 it assumes for
+ * the other pressure, then chamber 1 against the new n_0; the true p_1*
+ * then lies within |n_1 - p_1| / (1 - c_0 c_1) of p_1, so n_0 is within
+ * c_0 |n_1 - p_1| / (1 - c_0 c_1) of its solution, and n_1 within c_1 times
+ * that. The sweeps stop as soon as that bound is below the tolerance:
+ * usually after the first, as the guess is close. */
 static int hyd_implicit_step(const hyd_circuit_t *c, const hyd_chamber_t ch[2], double g,
-                             double p[2])
+                             double p[2], double dp[2])
 {
-    double p0 = p[0], p1 = p[1];
+    double p0 = p[0] + dp[0], p1 = p[1] + dp[1];
+    double c0 = g / (ch[0].cap_per_h + g), c1 = g / (ch[1].cap_per_h + g);
+    double limit = c->tolerance * (1.0 - c0 * c1);
     int sweep;
     for (sweep = 0; sweep < HYD_MAX_SWEEPS; ++sweep) {
         double n0, n1;
@@ -227,7 +254,9 @@ static int hyd_implicit_step(const hyd_circuit_t *c, const hyd_chamber_t ch[2], 
         if (hyd_solve_chamber(c, &ch[1], g, n0, p1, &n1) != 0) {
             return -1;
         }
-        if (g == 0.0 || (fabs(n0 - p0) <= c->tolerance && fabs(n1 - p1) <= c->tolerance)) {
+        if (c0 * fabs(n1 - p1) <= limit) {
+            dp[0] = n0 - p[0];
+            dp[1] = n1 - p[1];
             p[0] = n0;
             p[1] = n1;
             return 0;

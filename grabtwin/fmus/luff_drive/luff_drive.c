@@ -192,7 +192,7 @@ static int model_do_step(model_t *m, double h, const fmu_log_t *log)
     double slack = STROKE_SLACK_FRACTION * m->stroke_max_m;
     int n, k;
     double hs, u, decay, a_p, a_r, nc, beta_h;
-    double p[2];
+    double p[2], dp[2] = {0.0, 0.0};
     hyd_circuit_t circuit;
     hyd_chamber_t ch[2];
 
@@ -229,7 +229,7 @@ static int model_do_step(model_t *m, double h, const fmu_log_t *log)
         ch[1].p_old = p[1];
         ch[1].q_act = nc * a_r * m->stroke_rate;
         hyd_valve_edges(m->spool, &ch[0], &ch[1]);
-        if (hyd_implicit_step(&circuit, ch, 0.0, p) != 0) {
+        if (hyd_implicit_step(&circuit, ch, 0.0, p, dp) != 0) {
             fmu_log_error(log, "fmi2DoStep: implicit pressure step did not converge (sub-step %d of %d, "
                           "p_piston = %g Pa, p_rod = %g Pa, spool = %g, stroke_rate = %g m/s)",
                           k + 1, n, p[0], p[1], m->spool, m->stroke_rate);

@@ -175,7 +175,7 @@ static int model_do_step(model_t *m, double h, const fmu_log_t *log)
     double n_real = ceil(h / HYD_MAX_SUBSTEP_S - 1.0e-9);
     int n, k;
     double hs, u, decay, q_motor, cap_per_h;
-    double p[2];
+    double p[2], dp[2] = {0.0, 0.0};
     hyd_circuit_t circuit;
     hyd_chamber_t ch[2];
 
@@ -204,7 +204,7 @@ static int model_do_step(model_t *m, double h, const fmu_log_t *log)
         ch[1].p_old = p[1];
         ch[1].q_act = q_motor;
         hyd_valve_edges(m->spool, &ch[0], &ch[1]);
-        if (hyd_implicit_step(&circuit, ch, m->leakage_m3_s_pa, p) != 0) {
+        if (hyd_implicit_step(&circuit, ch, m->leakage_m3_s_pa, p, dp) != 0) {
             fmu_log_error(log, "fmi2DoStep: implicit pressure step did not converge (sub-step %d of %d, "
                           "p_a = %g Pa, p_b = %g Pa, spool = %g, omega = %g rad/s)",
                           k + 1, n, p[0], p[1], m->spool, m->omega);
