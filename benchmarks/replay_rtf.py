@@ -7,7 +7,9 @@ URDF load excluded; they happen once per replay, ~50 ms). Median of
 machine load affects them alike.
 
     python benchmarks/replay_rtf.py [--repeats 5] [--log NAME] [--segments default 2 4 8]
-                                    [--hydraulics none slew full]
+                                    [--hydraulics none slew full] [--timestep-ms 2]
+
+The timestep is also the FMUs' communication step.
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ def main() -> None:
     ap.add_argument("--segments", nargs="+", default=["default", "2", "4", "8"],
                     help="segment counts; 'default' is the model's own choice (1 at 5 m)")
     ap.add_argument("--hydraulics", nargs="+", default=["none"], choices=["none", "slew", "full"])
+    ap.add_argument("--timestep-ms", type=float, default=2.0, help="physics and FMU communication step")
     args = ap.parse_args()
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})  # one core, as onboard
@@ -42,9 +45,11 @@ def main() -> None:
     rtf = {c: [] for c in configs}
     for _ in range(args.repeats):
         for backend, n, h in configs:
-            r = replay(ds, log, ReplayOptions(backend=backend, model=ModelOptions(segments=n), hydraulics=h))
+            r = replay(ds, log, ReplayOptions(backend=backend, model=ModelOptions(segments=n), hydraulics=h,
+                                              timestep_s=args.timestep_ms * 1e-3))
             rtf[(backend, n, h)].append(r.real_time_factor)
-    print(f"log {args.log} ({log.time[-1] - log.time[0]:.0f} s), dt 2 ms, one core, median of {args.repeats}")
+    print(f"log {args.log} ({log.time[-1] - log.time[0]:.0f} s), dt {args.timestep_ms:g} ms, one core, "
+          f"median of {args.repeats}")
     print("| backend | segments | hydraulics | RTF median | min | max | vs none |")
     print("|---|---|---|---|---|---|---|")
     for (backend, n, h), values in rtf.items():
