@@ -17,8 +17,9 @@
  *    filling up to supply pressure); with the regularised root below it is
  *    capped at 1.25 K / sqrt(dp_lin) = 9.4e-9 m^3/(s Pa), an eigenvalue of
  *    1.5e3 1/s (datasheet example machine: 7.3e3 1/s, time constant
- *    0.14 ms). At the 1 ms communication step h * lambda is 1.5 to 7.3:
- *    explicit Euler would ring (> 1) or diverge (> 2). The relief and
+ *    0.14 ms). At a 1 ms communication step h * lambda is 1.5 to 7.3 (at
+ *    the twin's default 2 ms, twice that): explicit Euler would ring (> 1)
+ *    or diverge (> 2). The relief and
  *    make-up valves, modelled as ideal (zero override, zero cracking
  *    pressure), are infinitely stiff. Backward Euler is L-stable, so it
  *    damps these modes at any step size instead of ringing (trapezoidal
@@ -41,7 +42,8 @@
  *    between the chambers is the cross-port leakage g (p_0 - p_1); it is
  *    resolved by Gauss-Seidel sweeps whose contraction factor
  *    g / (C/h + g) < 1 (sample: 1.65e-12 / 2.6e-8 = 6e-5) makes them
- *    converge in two sweeps, with an error bound that says when to stop.
+ *    converge in one or two sweeps, with an error bound that says when to
+ *    stop.
  */
 #ifndef GRABTWIN_HYDRAULICS_H
 #define GRABTWIN_HYDRAULICS_H
