@@ -284,6 +284,39 @@ def test_slew_motor_flow_compresses_lines_linearly(unzipped, ds):
     assert p_b == pytest.approx(1.0e7 + rate * 0.1, rel=1e-9)
 
 
+@pytest.mark.parametrize("leakage_factor", [1.0, 2.0e3])
+def test_slew_cross_port_leakage_equalises_lines_as_backward_euler(unzipped, ds, leakage_factor):
+    """Valve centred, motor blocked, lines at different pressures: only the
+    cross-port leakage g acts, so the sum p_a + p_b is conserved and each
+    backward-Euler sub-step h divides the difference by exactly
+    1 + 2 g h beta / V. This pins the leakage coupling between the chambers
+    (solved by Gauss-Seidel sweeps with an error-bound stop): at the
+    datasheet's g the sweeps contract by g / (C/h + g) = 6e-5, at 2000 g by
+    0.11, where several sweeps are needed. Tolerance: each chamber's solve
+    stops within 1e-10 (relief - tank) = 2.8 mPa, so after n sub-steps
+    neither the sum nor the difference can be off by more than 2 n times
+    that (the difference's errors decay, the sum's add up at worst)."""
+    sd = ds.slew_drive
+    g = leakage_factor * sd.leakage_m3_s_pa
+    params = slew_parameters(ds, p_a_start=1.5e7, p_b_start=1.0e7)
+    params["leakage_m3_s_pa"] = g
+    h_sub = 2.5e-4  # HYD_MAX_SUBSTEP_S: four sub-steps per 1 ms step
+    decay = 1.0 / (1.0 + 2.0 * g * h_sub * sd.bulk_modulus_pa / sd.line_volume_m3)
+    solve_tolerance = 1e-10 * (sd.relief_pressure_pa - sd.tank_pressure_pa)
+    drive = open_drive(unzipped, "slew_drive", params)
+    try:
+        for k in range(1, 101):
+            drive.set(valve_cmd=0.0, omega=0.0)
+            drive.step()
+            p_a, p_b = drive.get("p_a", "p_b")
+            bound = 2 * (4 * k) * solve_tolerance
+            assert p_a - p_b == pytest.approx(5.0e6 * decay ** (4 * k), rel=1e-12, abs=bound)
+            assert p_a + p_b == pytest.approx(2.5e7, rel=1e-12, abs=bound)
+    finally:
+        drive.close()
+    assert p_a - p_b < (0.99 if leakage_factor == 1.0 else 1e-3) * 5.0e6  # the leakage did act
+
+
 @pytest.mark.parametrize("step_s", [1.0e-3, 7.0e-3, 0.05])
 def test_spool_lag_is_exact_first_order(unzipped, ds, step_s):
     """The spool follows 1 - exp(-t / tau) after a unit command step, exactly
