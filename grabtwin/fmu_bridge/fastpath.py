@@ -85,7 +85,7 @@ def _cache_dir() -> Path:
 
 @cache
 def fmi2_exchange():
-    """The exchange function with its argument types, or None if it cannot be built here."""
+    """The compiled exchange function, or None if it cannot be built here."""
     gcc = shutil.which("gcc")
     if gcc is None:
         return None
