@@ -5,11 +5,13 @@ physical, and a supplier's FMU drops in through a mapping file alone."""
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from conftest import SAMPLES, replayed, sample
+from grabtwin.io.datasheet import load_datasheet
 from grabtwin.io.machine_log import read_log, write_log
 from grabtwin.model.luff_geometry import lever_arm_m
 from grabtwin.model.parameters import mechanical_model, static_luff_torque_nm
@@ -116,3 +118,32 @@ def test_a_supplier_fmu_replaces_ours_through_a_mapping_file(tmp_path_factory, t
     moving = log.time < 18.0
     rms = math.degrees(math.sqrt(np.mean((cols["slew_angle"][moving] - log["slew_angle"][moving]) ** 2)))
     assert rms < 0.5
+
+
+EXAMPLE_MACHINE = Path(__file__).parent / "fixtures" / "example-machine.toml"
+
+
+def test_machine_with_its_oil_column_below_the_tracking_bandwidth_tracks_without_ringing():
+    """The datasheet spec's example machine: heavy carriage, small motors,
+    slew oil column at 0.53 Hz, below the 1 Hz tracking bandwidth. A
+    position loop closed through the valve limit-cycled here (0.4 Hz, 233
+    bar standard deviation after the slew); the cascade (tracking PID ->
+    effort loop on the load pressure) keeps the drive an effort source, so
+    the slew pressure carries the swing as without hydraulics. Measured:
+    dominant component of p_a - p_b within 0.2 % of the mechanics-only
+    swing, every other one below 5 % of its amplitude, tracking 0.011 deg
+    (slew) and 0.032 deg (luff) RMS."""
+    ds = load_datasheet(EXAMPLE_MACHINE)
+    _, log = sample("sample-01-slew90-L05")
+    segment = longest_free_segment(log.columns)
+    swing = signal_components(replay(ds, log, ReplayOptions(backend="mujoco")).columns,
+                              segment=segment)["grab_tangential"][0].frequency_hz
+    cols = replay(ds, log, ReplayOptions(backend="mujoco", hydraulics="full")).columns
+    dp = signal_components(cols, segment=segment)["slew_dp"]
+    dominant = max(dp, key=lambda c: c.amplitude)
+    assert dominant.frequency_hz == pytest.approx(swing, rel=1e-2)
+    assert all(c.amplitude < 0.1 * dominant.amplitude for c in dp if c is not dominant)
+    for col in ("slew_angle", "luff_angle"):
+        assert math.degrees(math.sqrt(np.mean((cols[col] - log[col]) ** 2))) < 0.1, col
+    for col, drive in (("p_slew_a", ds.slew_drive), ("p_luff_piston", ds.luff_drive)):
+        assert drive.tank_pressure_pa <= cols[col].min() and cols[col].max() <= drive.relief_pressure_pa

@@ -3,9 +3,10 @@
 An ideal drive delivers whatever effort the tracking controller asks for;
 its pressures are the equivalents of that effort (grabtwin.twin.pressures).
 A hydraulic drive is an FMU behind the bridge: the controller acts at the
-hydraulic level, commanding the valve, and the FMU returns the torque or
-force and the chamber pressures. Switching a drive between the two changes
-nothing else in the twin.
+hydraulic level, commanding the valve (the same tracking PID asks for an
+effort, an effort loop on the load pressure sets the valve: EffortLoop), and
+the FMU returns the torque or force and the chamber pressures. Switching a
+drive between the two changes nothing else in the twin.
 
 Co-simulation is staggered (Gauss-Seidel, mechanics first): over the physics
 step [t, t + dt] the joint receives the FMU's effort at t (``__call__``, which
@@ -15,8 +16,7 @@ is symplectic Euler — the velocity is updated from the old pressure, the
 pressure from the new velocity — which conserves its energy. Feeding the FMU
 the state at t instead (Jacobi, forward Euler for the exchange) adds a
 negative damping of about omega dt / 2: zeta = -0.06 on the luff cylinders'
-~10 Hz mode at 2 ms, enough to outweigh the valve loop's damping at low boom
-angles.
+~10 Hz mode at 2 ms, which destabilised the luff drive at low boom angles.
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ from pathlib import Path
 from grabtwin.fmu_bridge import FmuCoupling, builtin_mapping_path, load_mapping
 from grabtwin.io.datasheet import Datasheet, flat_values
 from grabtwin.model.luff_geometry import LuffKinematics, stroke_max_m
-from grabtwin.twin.controller import Pid
+from grabtwin.twin.controller import Pid, pole_placement_gains
 
 HYDRAULICS = ("none", "slew", "full")
 
@@ -74,66 +74,65 @@ def flow_per_unit_command(rated_flow_m3_s: float, rated_dp_pa: float, supply_pa:
     return rated_flow_m3_s * math.sqrt(0.5 * (supply_pa - tank_pa) / rated_dp_pa)
 
 
-# Default damping ratio the valve controller gives the drive's hydraulic
-# mode. A critically centred valve has no flow-pressure coefficient at null,
-# so the oil column (slew ~1 Hz, luff ~9 Hz on the sample machine) would ring
-# undamped and a position loop around it would oscillate. More damping makes
-# the drive softer at the swing frequency (the carriage gives way to the
-# grab's pull), so this is the hydraulic-level damping a commissioning
-# engineer tunes: ReplayOptions.hydraulic_damping_ratio.
-HYDRAULIC_DAMPING_RATIO = 0.5
-# The pressure feedback is high-passed a factor below the hydraulic mode, so
-# the static load (the boom's weight, slew friction) never reduces the
-# position loop's stiffness.
-PRESSURE_FEEDBACK_CORNER_FRACTION = 0.2
+# The effort loop's bandwidth is the spool's: omega_e = 1 / tau_spool gives
+# the loop omega_e / (s (tau s + 1)) a phase margin of 52 deg whatever the
+# machine. The tracking PID around it must be slower by this factor: its
+# triple pole at omega_c puts its own crossover near 3 omega_c, where the
+# effort loop's lag has to stay small. Linearised closed loop (carriage on
+# its oil column, spool lag, grab as a pendulum; sample machine and the
+# datasheet spec's example machine, whose oil column is at 0.99 and 0.53 Hz):
+# at 4.5 the least damped drive mode (2.7 Hz) keeps a damping ratio of 0.099
+# and 0.076; at 3.2 (1 Hz tracking with a 0.05 s spool) it is unstable.
+EFFORT_TO_TRACKING_BANDWIDTH = 4.5
+
+
+def hydraulic_tracking_bandwidth_hz(requested_hz: float, valve_time_constant_s: float) -> float:
+    """The tracking bandwidth a hydraulic drive can carry: the requested one,
+    or less where the valve is too slow for it (EFFORT_TO_TRACKING_BANDWIDTH)."""
+    return min(requested_hz, 1.0 / (2.0 * math.pi * EFFORT_TO_TRACKING_BANDWIDTH * valve_time_constant_s))
+
+
+def hydraulic_tracking_pid(inertia_kg_m2: float, bandwidth_hz: float, valve_time_constant_s: float, dt: float,
+                           initial_effort: float = 0.0) -> Pid:
+    """The tracking PID of a hydraulic drive: the ideal drive's, at the
+    bandwidth its valve can carry."""
+    bw = hydraulic_tracking_bandwidth_hz(bandwidth_hz, valve_time_constant_s)
+    return Pid(pole_placement_gains(inertia_kg_m2, bw), dt, initial_effort=initial_effort)
 
 
 def _clip(u: float) -> float:
     return -1.0 if u < -1.0 else (1.0 if u > 1.0 else u)
 
 
-class ValveController:
-    """The tracking controller at the hydraulic level, in units of the valve
-    command (clipped to the lever's range):
+class EffortLoop:
+    """The valve command that makes a valve-controlled drive deliver the
+    effort the tracking controller asks for (the inner loop of a cascade;
+    clipped to the lever's range):
 
-        u = (qd_ref + w (q_ref - q)) / K_v  -  k_p HP(p_load)
+        u = (A v) / Q_u  +  k (p_ref - p_load),   p_ref = effort / (effective area)
 
-    Rate feedforward and proportional position feedback through the valve's
-    no-load gain K_v, and dynamic (high-passed) load-pressure feedback, which
-    acts like a flow-pressure coefficient K_ce = k_p Q_u and damps the
-    hydraulic mode (Merritt, sec. 6.3: zeta_h = (K_ce / D) sqrt(beta J / V_t)).
-    A critically centred valve holds a static load with the spool at null, so
-    no integrator is needed.
+    The first term is the flow the actuator's own motion consumes (rate
+    feedforward through the valve's no-load flow gain Q_u), so the pressure
+    loop only has to supply the compression flow; the second closes the loop
+    on the load pressure, dp_load/dt = G Q_u u, with k = omega_e / (G Q_u).
+    Whatever the machine's oil-column frequency, the drive is then an effort
+    source of bandwidth omega_e (the spool's) for the tracking PID, which
+    holds position, static loads and any mismatch of a supplier's FMU (its
+    integrator). Driving the valve from a position error directly instead
+    bounds the loop gain by the oil column (K_v < 2 zeta_h omega_h, Merritt
+    sec. 7.2): on a machine with a heavy carriage and small motors (oil
+    column at 0.5 Hz) a 1 Hz position loop limit-cycles at 200 bar."""
 
-    The gains come from the datasheet's valve (its no-load flow gain) and
-    this twin's FMU; a supplier's drive with another flow gain scales the
-    loop gain by the ratio. With the position loop at 1 Hz the slew loop sits
-    near the classical limit K_v < 2 zeta_h omega_h (Merritt, sec. 7.2) of a
-    valve with no flow-pressure coefficient of its own; ours has one as soon
-    as the spool opens."""
+    __slots__ = ("_ff", "_k", "_p_per_effort")
 
-    __slots__ = ("_inv_kv", "_w", "_kp", "_alpha", "_low", "_low2")
+    def __init__(self, *, flow_per_rate: float, flow_per_unit_m3_s: float, pressure_rate_per_flow: float,
+                 pressure_per_effort: float, bandwidth_rad_s: float):
+        self._ff = flow_per_rate / flow_per_unit_m3_s
+        self._k = bandwidth_rad_s / (pressure_rate_per_flow * flow_per_unit_m3_s)
+        self._p_per_effort = pressure_per_effort
 
-    def __init__(self, *, displacement: float, inertia: float, volume_total_m3: float, bulk_modulus_pa: float,
-                 flow_per_unit_m3_s: float, bandwidth_hz: float, dt: float, p_load0: float,
-                 damping_ratio: float = HYDRAULIC_DAMPING_RATIO):
-        self._inv_kv = displacement / flow_per_unit_m3_s
-        k_ce = damping_ratio * displacement * math.sqrt(volume_total_m3 / (bulk_modulus_pa * inertia))
-        self._kp = k_ce / flow_per_unit_m3_s
-        omega_h = displacement * math.sqrt(4.0 * bulk_modulus_pa / (volume_total_m3 * inertia))
-        self._w = 2.0 * math.pi * bandwidth_hz
-        self._alpha = min(1.0, PRESSURE_FEEDBACK_CORNER_FRACTION * omega_h * dt)
-        self._low = p_load0
-        self._low2 = 0.0
-
-    def __call__(self, q: float, q_ref: float, qd_ref: float, p_load: float) -> float:
-        # Two first-order high-passes in cascade: the feedback falls off with
-        # the square of frequency below the corner, so the drive stays stiff at
-        # the swing frequencies, a factor ~5 below the oil column.
-        self._low += self._alpha * (p_load - self._low)
-        hp1 = p_load - self._low
-        self._low2 += self._alpha * (hp1 - self._low2)
-        return _clip((qd_ref + self._w * (q_ref - q)) * self._inv_kv - self._kp * (hp1 - self._low2))
+    def __call__(self, effort: float, rate: float, p_load: float) -> float:
+        return _clip(self._ff * rate + self._k * (effort * self._p_per_effort - p_load))
 
 
 def _start_outputs(drive, coupling: FmuCoupling, columns: tuple[str, str]) -> None:
@@ -163,18 +162,20 @@ class _FmuDriveBase:
 
 
 class SlewFmuDrive(_FmuDriveBase):
-    """Slew hydromotors as an FMU; the joint coordinate is the slew angle."""
+    """Slew hydromotors as an FMU; the joint coordinate is the slew angle.
+    The tracking PID asks for a torque, the effort loop sets the valve."""
 
-    def __init__(self, ds: Datasheet, mapping, *, dt: float, t0: float, p_a0: float, p_b0: float,
-                 inertia_kg_m2: float, bandwidth_hz: float, damping_ratio: float, cache_dir=None):
+    def __init__(self, ds: Datasheet, mapping, *, pid: Pid, dt: float, t0: float, p_a0: float, p_b0: float,
+                 cache_dir=None):
         d = ds.slew_drive
         displacement = d.motors * d.motor_displacement_m3 * d.gear_ratio / (2.0 * math.pi)
-        self._ctrl = ValveController(
-            displacement=displacement, inertia=inertia_kg_m2, volume_total_m3=2.0 * d.line_volume_m3,
-            bulk_modulus_pa=d.bulk_modulus_pa, bandwidth_hz=bandwidth_hz, damping_ratio=damping_ratio,
+        self._pid = pid
+        self._loop = EffortLoop(
+            flow_per_rate=displacement, pressure_rate_per_flow=4.0 * d.bulk_modulus_pa / (2.0 * d.line_volume_m3),
+            pressure_per_effort=1.0 / (d.mech_efficiency * displacement),
             flow_per_unit_m3_s=flow_per_unit_command(d.valve_rated_flow_m3_s, d.valve_rated_dp_pa,
                                                      d.supply_pressure_pa, d.tank_pressure_pa),
-            dt=dt, p_load0=p_a0 - p_b0)
+            bandwidth_rad_s=1.0 / d.valve_time_constant_s)
         self._cpl = FmuCoupling(mapping, datasheet_values=flat_values(ds), step_size_s=dt,
                                 twin_values={"p_slew_a": p_a0, "p_slew_b": p_b0},
                                 start_time_s=t0, cache_dir=cache_dir)
@@ -184,7 +185,7 @@ class SlewFmuDrive(_FmuDriveBase):
 
     def __call__(self, t, q, qd, q_ref, qd_ref) -> float:
         p = self._p
-        self.valve = self._ctrl(q, q_ref, qd_ref, p[self._i0] - p[self._i1])
+        self.valve = self._loop(self._pid(q, qd, q_ref, qd_ref), qd, p[self._i0] - p[self._i1])
         return self._effort
 
     def finish(self, t, q, qd) -> None:
@@ -196,25 +197,30 @@ class SlewFmuDrive(_FmuDriveBase):
 class LuffFmuDrive(_FmuDriveBase):
     """Mast cylinders as an FMU; the FMU works in cylinder stroke, the joint
     in luff angle: stroke rate = lever * luff rate, torque = force * lever.
-    The valve controller works in stroke: its position error is the luff
-    error times the lever arm."""
+    The tracking PID asks for a luff torque (its integrator starting at the
+    static one), the effort loop sets the valve for the cylinder force."""
 
-    def __init__(self, ds: Datasheet, mapping, *, dt: float, t0: float, p_piston0: float, p_rod0: float,
-                 inertia_kg_m2: float, luff0: float, bandwidth_hz: float, damping_ratio: float,
-                 cache_dir=None):
+    def __init__(self, ds: Datasheet, mapping, *, pid: Pid, dt: float, t0: float, p_piston0: float,
+                 p_rod0: float, cache_dir=None):
         d = ds.luff_drive
         self._kin = LuffKinematics(ds)
         a_p = 0.25 * math.pi * d.piston_diameter_m**2
-        self._ratio = (a_p - 0.25 * math.pi * d.rod_diameter_m**2) / a_p
+        a_r = a_p - 0.25 * math.pi * d.rod_diameter_m**2
+        self._ratio = a_r / a_p
         stroke_max = stroke_max_m(ds)
-        _, lever0 = self._kin(luff0)
-        self._ctrl = ValveController(
-            displacement=d.cylinders * a_p, inertia=inertia_kg_m2 / lever0**2,
-            volume_total_m3=2.0 * d.line_volume_m3 + d.cylinders * a_p * stroke_max,
-            bulk_modulus_pa=d.bulk_modulus_pa, bandwidth_hz=bandwidth_hz, damping_ratio=damping_ratio,
+        # p_load = p_piston - ratio p_rod, so force = cylinders a_p p_load; its
+        # rate per valve flow with the chambers at mid-stroke (the loop's gain
+        # varies with stroke by the chamber volumes; the PID absorbs it).
+        v_piston = d.line_volume_m3 + d.cylinders * a_p * 0.5 * stroke_max
+        v_rod = d.line_volume_m3 + d.cylinders * a_r * 0.5 * stroke_max
+        self._pid = pid
+        self._loop = EffortLoop(
+            flow_per_rate=d.cylinders * a_p,
+            pressure_rate_per_flow=d.bulk_modulus_pa * (1.0 / v_piston + self._ratio / v_rod),
+            pressure_per_effort=1.0 / (d.cylinders * a_p),
             flow_per_unit_m3_s=flow_per_unit_command(d.valve_rated_flow_m3_s, d.valve_rated_dp_pa,
                                                      d.supply_pressure_pa, d.tank_pressure_pa),
-            dt=dt, p_load0=p_piston0 - self._ratio * p_rod0)
+            bandwidth_rad_s=1.0 / d.valve_time_constant_s)
         self._cpl = FmuCoupling(mapping, datasheet_values=flat_values(ds), step_size_s=dt,
                                 twin_values={"luff_stroke_max_m": stroke_max,
                                              "p_luff_piston": p_piston0, "p_luff_rod": p_rod0},
@@ -226,9 +232,8 @@ class LuffFmuDrive(_FmuDriveBase):
     def __call__(self, t, q, qd, q_ref, qd_ref) -> float:
         _, lever = self._kin(q)
         p = self._p
-        p_load = p[self._i0] - self._ratio * p[self._i1]
-        # In stroke: position error lever * (q_ref - q), reference rate lever * qd_ref.
-        self.valve = self._ctrl(0.0, lever * (q_ref - q), lever * qd_ref, p_load)
+        torque = self._pid(q, qd, q_ref, qd_ref)
+        self.valve = self._loop(torque / lever, lever * qd, p[self._i0] - self._ratio * p[self._i1])
         return self._effort * lever
 
     def finish(self, t, q, qd) -> None:

@@ -38,15 +38,20 @@ from grabtwin.model.parameters import (
 )
 from grabtwin.twin.controller import Pid, pole_placement_gains
 from grabtwin.twin.drives import (
-    HYDRAULIC_DAMPING_RATIO,
     HYDRAULICS,
     FmuMappings,
     LuffFmuDrive,
     SlewFmuDrive,
     TorqueDrive,
+    hydraulic_tracking_pid,
 )
 from grabtwin.twin.machine import Twin
-from grabtwin.twin.pressures import annulus_area_m2, luff_pressures_pa, piston_area_m2, slew_pressures_pa
+from grabtwin.twin.pressures import (
+    annulus_area_m2,
+    luff_pressures_pa,
+    piston_area_m2,
+    slew_pressures_pa,
+)
 
 
 @dataclass(frozen=True)
@@ -56,7 +61,6 @@ class ReplayOptions:
     model: ModelOptions = field(default_factory=ModelOptions)
     tracking_bandwidth_hz: float = 1.0
     hydraulics: str = "none"  # none | slew | full: which drives are FMUs
-    hydraulic_damping_ratio: float = HYDRAULIC_DAMPING_RATIO  # of the valve loops (see drives.ValveController)
     fmus: FmuMappings = field(default_factory=FmuMappings)
     fmu_cache_dir: Path | None = None
 
@@ -218,20 +222,19 @@ def _open_drives(ds: Datasheet, log: MachineLog, model: MechanicalModel, options
     so that the replay starts in equilibrium."""
     dt, bw = options.timestep_s, options.tracking_bandwidth_hz
     static_luff = static_luff_torque_nm(model, luff0)
-    slew_pid = Pid(pole_placement_gains(slew_inertia_about_axis_kg_m2(model, luff0), bw), dt)
-    luff_pid = Pid(pole_placement_gains(luff_inertia_about_pivot_kg_m2(model), bw), dt,
-                   initial_effort=static_luff)
-    slew, luff = TorqueDrive(slew_pid), TorqueDrive(luff_pid)
+    slew_inertia = slew_inertia_about_axis_kg_m2(model, luff0)
+    luff_inertia = luff_inertia_about_pivot_kg_m2(model)
+    slew = TorqueDrive(Pid(pole_placement_gains(slew_inertia, bw), dt))
+    luff = TorqueDrive(Pid(pole_placement_gains(luff_inertia, bw), dt, initial_effort=static_luff))
     try:
         if options.hydraulics in ("slew", "full"):
             sd = ds.slew_drive
             mean = 0.5 * (sd.supply_pressure_pa + sd.tank_pressure_pa)
             p_a = _first_pressure(log, "p_slew_a")
             p_b = _first_pressure(log, "p_slew_b")
-            slew = SlewFmuDrive(ds, options.fmus.slew_mapping(), dt=dt, t0=t0,
+            pid = hydraulic_tracking_pid(slew_inertia, bw, sd.valve_time_constant_s, dt)
+            slew = SlewFmuDrive(ds, options.fmus.slew_mapping(), pid=pid, dt=dt, t0=t0,
                                 p_a0=mean if p_a is None else p_a, p_b0=mean if p_b is None else p_b,
-                                inertia_kg_m2=slew_inertia_about_axis_kg_m2(model, luff0),
-                                bandwidth_hz=bw, damping_ratio=options.hydraulic_damping_ratio,
                                 cache_dir=options.fmu_cache_dir)
         if options.hydraulics == "full":
             ld = ds.luff_drive
@@ -239,10 +242,9 @@ def _open_drives(ds: Datasheet, log: MachineLog, model: MechanicalModel, options
             p_rod = ld.tank_pressure_pa if p_rod is None else p_rod
             force = static_luff / float(lever_arm_m(ds, luff0))
             p_piston = (force / ld.cylinders + p_rod * annulus_area_m2(ld)) / piston_area_m2(ld)
-            luff = LuffFmuDrive(ds, options.fmus.luff_mapping(), dt=dt, t0=t0, p_piston0=p_piston,
-                                p_rod0=p_rod, inertia_kg_m2=luff_inertia_about_pivot_kg_m2(model), luff0=luff0,
-                                bandwidth_hz=bw, damping_ratio=options.hydraulic_damping_ratio,
-                                cache_dir=options.fmu_cache_dir)
+            pid = hydraulic_tracking_pid(luff_inertia, bw, ld.valve_time_constant_s, dt, initial_effort=static_luff)
+            luff = LuffFmuDrive(ds, options.fmus.luff_mapping(), pid=pid, dt=dt, t0=t0, p_piston0=p_piston,
+                                p_rod0=p_rod, cache_dir=options.fmu_cache_dir)
     except BaseException:
         slew.close()
         luff.close()

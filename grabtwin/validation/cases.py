@@ -517,41 +517,43 @@ STATIC_AVERAGE_PERIODS = 2  # of the radial swing, at the end of the run
 # The boom dips when the piston starts low; the dip sets the grab swinging,
 # which modulates the pressure at the swing frequency. Averaged over whole
 # periods of the radial swing that modulation cancels but for a residual
-# proportional to the swing (to the start offset: -6e-6 at 2 %, -3.1e-5 at
-# 10 %) that falls with the window (-7e-6 over 6 periods). Measured errors
-# at 5 %: -7.9e-6 .. -1.5e-5. Tolerance 1e-4 (0.017 bar of 170, a sixth of
-# the log's 0.1 bar resolution): 6.5x the measured.
+# proportional to the swing (measured with the earlier valve loop, which
+# closed the position loop through the valve: -6e-6 at 2 % start offset,
+# -3.1e-5 at 10 %, falling to -7e-6 over 6 periods). Measured errors at 5 %
+# with the cascade (tracking PID -> effort loop): -3.3e-6 .. -3.7e-5.
+# Tolerance 1e-4 (0.017 bar of 170, a sixth of the log's 0.1 bar
+# resolution): 2.7x the largest measured.
 STATIC_TOLERANCE = 1e-4
 
 
 def _full_hydraulics(ctx: CaseContext, luff_rad: float, p_piston0: float):
-    """Slew and luff drives as in a replay with --hydraulics full (valve
-    loops at the replay's 1 Hz and default damping), the piston starting at
-    ``p_piston0``."""
+    """Slew and luff drives as in a replay with --hydraulics full (tracking
+    at the replay's 1 Hz, or what the valves can carry), the piston starting
+    at ``p_piston0``."""
     from grabtwin.twin.drives import (
-        HYDRAULIC_DAMPING_RATIO,
         FmuMappings,
         LuffFmuDrive,
         SlewFmuDrive,
+        hydraulic_tracking_pid,
     )
 
     ds = ctx.datasheet
-    sd = ds.slew_drive
+    sd, ld = ds.slew_drive, ds.luff_drive
     bandwidth_hz = 1.0  # the replay's tracking bandwidth
 
     def slew_fmu(twin):
         p = 0.5 * (sd.supply_pressure_pa + sd.tank_pressure_pa)
-        return SlewFmuDrive(ds, FmuMappings().slew_mapping(), dt=twin.timestep_s, t0=0.0, p_a0=p, p_b0=p,
-                            inertia_kg_m2=slew_inertia_about_axis_kg_m2(twin.model, luff_rad),
-                            bandwidth_hz=bandwidth_hz, damping_ratio=HYDRAULIC_DAMPING_RATIO,
+        pid = hydraulic_tracking_pid(slew_inertia_about_axis_kg_m2(twin.model, luff_rad), bandwidth_hz,
+                                     sd.valve_time_constant_s, twin.timestep_s)
+        return SlewFmuDrive(ds, FmuMappings().slew_mapping(), pid=pid, dt=twin.timestep_s, t0=0.0, p_a0=p, p_b0=p,
                             cache_dir=ctx.fmu_cache_dir)
 
     def luff_fmu(twin):
-        return LuffFmuDrive(ds, FmuMappings().luff_mapping(), dt=twin.timestep_s, t0=0.0,
-                            p_piston0=p_piston0, p_rod0=STATIC_ROD_START_PA,
-                            inertia_kg_m2=luff_inertia_about_pivot_kg_m2(twin.model), luff0=luff_rad,
-                            bandwidth_hz=bandwidth_hz, damping_ratio=HYDRAULIC_DAMPING_RATIO,
-                            cache_dir=ctx.fmu_cache_dir)
+        pid = hydraulic_tracking_pid(luff_inertia_about_pivot_kg_m2(twin.model), bandwidth_hz,
+                                     ld.valve_time_constant_s, twin.timestep_s,
+                                     initial_effort=static_luff_torque_nm(twin.model, luff_rad))
+        return LuffFmuDrive(ds, FmuMappings().luff_mapping(), pid=pid, dt=twin.timestep_s, t0=0.0,
+                            p_piston0=p_piston0, p_rod0=STATIC_ROD_START_PA, cache_dir=ctx.fmu_cache_dir)
 
     return slew_fmu, luff_fmu
 
