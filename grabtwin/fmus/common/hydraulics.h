@@ -70,7 +70,8 @@ typedef struct {
     double p_supply;   /* Pa */
     double p_tank;     /* Pa */
     double p_relief;   /* Pa */
-    double tolerance;  /* Pa, Newton step size at which a pressure counts as converged */
+    double tolerance;  /* Pa, distance from the solution at which a pressure counts as converged */
+    double curvature;  /* 1 / Pa^1.5, bound on |d^2/dp^2| of the regularised root (see hyd_signed_sqrt) */
 } hyd_circuit_t;
 
 /* One chamber in one implicit sub-step. */
@@ -92,6 +93,9 @@ static hyd_circuit_t hyd_circuit(double rated_flow, double rated_dp, double p_su
     c.p_tank = p_tank;
     c.p_relief = p_relief;
     c.tolerance = 1.0e-10 * (p_relief - p_tank);
+    /* |r''| is 1/(4 dp^1.5) <= 1/(4 dp_lin^1.5) on the root and at most
+     * 1.5/dp_lin^1.5 on the cubic, s (-6 y) / (4 dp_lin^2). */
+    c.curvature = 1.5 / (c.dp_lin * sqrt(c.dp_lin));
     return c;
 }
 
@@ -159,7 +163,14 @@ static double hyd_residual(const hyd_circuit_t *c, const hyd_chamber_t *ch, doub
  * is only evaluated when Newton heads past it, which is rare (a valve
  * holding the pressure) and then decides at once whether the valve holds.
  * Since df/dp >= C/h > 0 and is bounded, Newton's steps towards a bound
- * that holds stay finite, so that decision is always reached. */
+ * that holds stay finite, so that decision is always reached.
+ *
+ * Stopping: with m = C/h + g <= f' and M >= |f''| (the orifice curvature),
+ * the distance of p from the root is at most |f(p)| / m, and a Newton step
+ * from p lands within (M / 2m) (|f(p)| / m)^2 of it. The step is taken
+ * without evaluating f again once that bound is below the tolerance: from
+ * the previous sub-step's extrapolation (a few pascal off) that is the
+ * first step, so most solves cost one evaluation. */
 static int hyd_solve_chamber(const hyd_circuit_t *c, const hyd_chamber_t *ch, double g,
                              double p_other, double p_guess, double *p_out)
 {
@@ -167,6 +178,8 @@ static int hyd_solve_chamber(const hyd_circuit_t *c, const hyd_chamber_t *ch, do
     int lo_bracketed = 0, hi_bracketed = 0; /* f(lo) < 0, f(hi) > 0 established */
     double p = hyd_clamp(p_guess, lo, hi);
     double f = hyd_residual(c, ch, g, p_other, p, &df);
+    double m = ch->cap_per_h + g;
+    double newton_error = c->k_orifice * (ch->fill + ch->drain) * c->curvature / (2.0 * m);
     int it;
 
     for (it = 0; it < HYD_MAX_NEWTON_ITERATIONS; ++it) {
@@ -188,7 +201,7 @@ static int hyd_solve_chamber(const hyd_circuit_t *c, const hyd_chamber_t *ch, do
         }
         step = f / df;
         p_next = p - step;
-        if (fabs(step) <= c->tolerance) {
+        if (fabs(step) <= c->tolerance || newton_error * (f / m) * (f / m) <= c->tolerance) {
             /* Converged; the last Newton step is taken, not bisected away,
              * even where rounding puts it a hair outside the bracket. */
             *p_out = hyd_clamp(p_next, lo, hi);
