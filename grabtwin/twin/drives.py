@@ -100,10 +100,6 @@ def hydraulic_tracking_pid(inertia_kg_m2: float, bandwidth_hz: float, valve_time
     return Pid(pole_placement_gains(inertia_kg_m2, bw), dt, initial_effort=initial_effort)
 
 
-def _clip(u: float) -> float:
-    return -1.0 if u < -1.0 else (1.0 if u > 1.0 else u)
-
-
 class EffortLoop:
     """The valve command that makes a valve-controlled drive deliver the
     effort the tracking controller asks for (the inner loop of a cascade;
@@ -132,7 +128,8 @@ class EffortLoop:
         self._p_per_effort = pressure_per_effort
 
     def __call__(self, effort: float, rate: float, p_load: float) -> float:
-        return _clip(self._ff * rate + self._k * (effort * self._p_per_effort - p_load))
+        u = self._ff * rate + self._k * (effort * self._p_per_effort - p_load)
+        return -1.0 if u < -1.0 else (1.0 if u > 1.0 else u)  # the lever's range
 
 
 def _start_outputs(drive, coupling: FmuCoupling, columns: tuple[str, str]) -> None:
@@ -228,9 +225,11 @@ class LuffFmuDrive(_FmuDriveBase):
         self._dt = dt
         _start_outputs(self, self._cpl, ("p_luff_piston", "p_luff_rod"))
         self.valve = 0.0
+        self._q = self._lever = math.nan  # kinematics of the last finish(); NaN equals nothing
 
     def __call__(self, t, q, qd, q_ref, qd_ref) -> float:
-        _, lever = self._kin(q)
+        # The state at t is the one finish() just had at the end of the last step.
+        lever = self._lever if q == self._q else self._kin(q)[1]
         p = self._p
         torque = self._pid(q, qd, q_ref, qd_ref)
         self.valve = self._loop(torque / lever, lever * qd, p[self._i0] - self._ratio * p[self._i1])
@@ -239,5 +238,6 @@ class LuffFmuDrive(_FmuDriveBase):
     def finish(self, t, q, qd) -> None:
         """Advance the FMU over [t, t + dt] with the joint's state at t + dt."""
         stroke, lever = self._kin(q)
+        self._q, self._lever = q, lever
         self._effort = self._cpl.advance(t, self._dt, position=stroke, rate=lever * qd, valve=self.valve)
         self._p = self._cpl.pressure_values
