@@ -50,6 +50,8 @@
 
 #include <math.h>
 
+#include "fmu_base.h"
+
 /* Longest internal sub-step; see the comment above. */
 #define HYD_MAX_SUBSTEP_S 2.5e-4
 
@@ -82,6 +84,39 @@ typedef struct {
     double fill;       /* opening 0..1 of the metering edge supply -> chamber */
     double drain;      /* opening 0..1 of the metering edge chamber -> tank */
 } hyd_chamber_t;
+
+/* The parameter rules every valve circuit shares: supply and relief above
+ * tank, and each start pressure where the relief and make-up valves can hold
+ * it (only checked once the bounds themselves are sound). `starts` names
+ * `n` start-pressure parameters, `values` their values. Returns the number
+ * of problems, each logged by parameter name. */
+static int hyd_validate_pressures(const fmu_log_t *log, double p_supply, double p_tank, double p_relief,
+                                  const char *const *starts, const double *values, int n)
+{
+    int problems = 0, i;
+    if (!(p_supply > p_tank)) {
+        fmu_log_error(log, "parameter supply_pressure_pa = %g Pa must exceed tank_pressure_pa = %g Pa",
+                      p_supply, p_tank);
+        ++problems;
+    }
+    if (!(p_relief > p_tank)) {
+        fmu_log_error(log, "parameter relief_pressure_pa = %g Pa must exceed tank_pressure_pa = %g Pa",
+                      p_relief, p_tank);
+        ++problems;
+    }
+    if (problems > 0) {
+        return problems;
+    }
+    for (i = 0; i < n; ++i) {
+        if (values[i] < p_tank || values[i] > p_relief) {
+            fmu_log_error(log, "parameter %s = %g Pa lies outside tank_pressure_pa .. relief_pressure_pa "
+                          "= %g .. %g Pa, which the relief and make-up valves cannot leave",
+                          starts[i], values[i], p_tank, p_relief);
+            ++problems;
+        }
+    }
+    return problems;
+}
 
 static hyd_circuit_t hyd_circuit(double rated_flow, double rated_dp, double p_supply,
                                  double p_tank, double p_relief)

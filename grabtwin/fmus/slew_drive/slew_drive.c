@@ -139,35 +139,12 @@ static void model_initialize(model_t *m)
     update_outputs(m);
 }
 
-static int check_start_pressure(const model_t *m, const fmu_log_t *log, const char *name, double p)
-{
-    if (p < m->tank_pressure_pa || p > m->relief_pressure_pa) {
-        fmu_log_error(log, "parameter %s = %g Pa lies outside tank_pressure_pa .. relief_pressure_pa "
-                      "= %g .. %g Pa, which the relief and make-up valves cannot leave",
-                      name, p, m->tank_pressure_pa, m->relief_pressure_pa);
-        return 1;
-    }
-    return 0;
-}
-
 static int model_validate(const model_t *m, const fmu_log_t *log)
 {
-    int problems = 0;
-    if (!(m->supply_pressure_pa > m->tank_pressure_pa)) {
-        fmu_log_error(log, "parameter supply_pressure_pa = %g Pa must exceed tank_pressure_pa = %g Pa",
-                      m->supply_pressure_pa, m->tank_pressure_pa);
-        ++problems;
-    }
-    if (!(m->relief_pressure_pa > m->tank_pressure_pa)) {
-        fmu_log_error(log, "parameter relief_pressure_pa = %g Pa must exceed tank_pressure_pa = %g Pa",
-                      m->relief_pressure_pa, m->tank_pressure_pa);
-        ++problems;
-    }
-    if (problems == 0) {
-        problems += check_start_pressure(m, log, "p_a_start", m->p_a_start);
-        problems += check_start_pressure(m, log, "p_b_start", m->p_b_start);
-    }
-    return problems;
+    static const char *const starts[] = {"p_a_start", "p_b_start"};
+    const double values[] = {m->p_a_start, m->p_b_start};
+    return hyd_validate_pressures(log, m->supply_pressure_pa, m->tank_pressure_pa, m->relief_pressure_pa,
+                                  starts, values, 2);
 }
 
 static int model_do_step(model_t *m, double h, const fmu_log_t *log)
