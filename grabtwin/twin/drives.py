@@ -29,6 +29,11 @@ from grabtwin.fmu_bridge import FmuCoupling, builtin_mapping_path, load_mapping
 from grabtwin.io.datasheet import Datasheet, flat_values
 from grabtwin.model.luff_geometry import LuffKinematics, stroke_max_m
 from grabtwin.twin.controller import Pid, pole_placement_gains
+from grabtwin.twin.pressures import (
+    annulus_area_m2,
+    piston_area_m2,
+    slew_displacement_m3_per_rad,
+)
 
 HYDRAULICS = ("none", "slew", "full")
 
@@ -165,7 +170,7 @@ class SlewFmuDrive(_FmuDriveBase):
     def __init__(self, ds: Datasheet, mapping, *, pid: Pid, dt: float, t0: float, p_a0: float, p_b0: float,
                  cache_dir=None):
         d = ds.slew_drive
-        displacement = d.motors * d.motor_displacement_m3 * d.gear_ratio / (2.0 * math.pi)
+        displacement = slew_displacement_m3_per_rad(d)
         self._pid = pid
         self._loop = EffortLoop(
             flow_per_rate=displacement, pressure_rate_per_flow=4.0 * d.bulk_modulus_pa / (2.0 * d.line_volume_m3),
@@ -201,8 +206,7 @@ class LuffFmuDrive(_FmuDriveBase):
                  p_rod0: float, cache_dir=None):
         d = ds.luff_drive
         self._kin = LuffKinematics(ds)
-        a_p = 0.25 * math.pi * d.piston_diameter_m**2
-        a_r = a_p - 0.25 * math.pi * d.rod_diameter_m**2
+        a_p, a_r = piston_area_m2(d), annulus_area_m2(d)
         self._ratio = a_r / a_p
         stroke_max = stroke_max_m(ds)
         # p_load = p_piston - ratio p_rod, so force = cylinders a_p p_load; its

@@ -25,10 +25,13 @@ from grabtwin.io.datasheet import Datasheet, LuffDrive, SlewDrive
 from grabtwin.model.luff_geometry import lever_arm_m
 
 
+def slew_displacement_m3_per_rad(drive: SlewDrive) -> float:
+    """Oil the motors swallow per radian of carriage rotation, D_m = motors D i / (2 pi)."""
+    return drive.motors * drive.motor_displacement_m3 * drive.gear_ratio / (2.0 * math.pi)
+
+
 def slew_pressures_pa(drive: SlewDrive, torque_nm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    dp = 2.0 * math.pi * np.asarray(torque_nm) / (
-        drive.motors * drive.motor_displacement_m3 * drive.gear_ratio * drive.mech_efficiency
-    )
+    dp = np.asarray(torque_nm) / (slew_displacement_m3_per_rad(drive) * drive.mech_efficiency)
     mean = 0.5 * (drive.supply_pressure_pa + drive.tank_pressure_pa)
     return mean + 0.5 * dp, mean - 0.5 * dp
 

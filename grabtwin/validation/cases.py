@@ -40,7 +40,11 @@ from grabtwin.model.parameters import (
     tip_position_m,
 )
 from grabtwin.twin.machine import max_stable_timestep_s
-from grabtwin.twin.pressures import annulus_area_m2, piston_area_m2
+from grabtwin.twin.pressures import (
+    annulus_area_m2,
+    piston_area_m2,
+    slew_displacement_m3_per_rad,
+)
 from grabtwin.validation import references as ref
 from grabtwin.validation.chain import carriage_modes_hz, chain_modes_hz, twin_chain
 from grabtwin.validation.fit import FittedMode, fit_damped_modes
@@ -461,7 +465,7 @@ def _slew_hydraulic(ctx: CaseContext) -> list[Row]:
     ds = lossless_slew(ctx.datasheet)
     sd = ds.slew_drive
     g = ds.machine.gravity_m_s2
-    dm = sd.motors * sd.motor_displacement_m3 * sd.gear_ratio / (2.0 * math.pi)
+    dm = slew_displacement_m3_per_rad(sd)
     k_h = ref.hydraulic_stiffness_nm_rad(displacement_m3_rad=dm, bulk_modulus_pa=sd.bulk_modulus_pa,
                                          line_volume_m3=sd.line_volume_m3, mech_efficiency=sd.mech_efficiency)
     p_mean = 0.5 * (sd.supply_pressure_pa + sd.tank_pressure_pa)
