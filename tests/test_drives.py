@@ -46,9 +46,10 @@ def test_slew_drive_builds_the_asked_torque_as_a_second_order_loop(tmp_path):
     integrator takes the rest in a replay) after a step response with
     zeta = (1 + a tau) / (2 sqrt(tau (a + omega_e))). Sample valve: 0.974,
     zeta 0.506, peak 1.128 of the asked torque. The step is small (10 bar)
-    so the orifice law stays near its linearisation; measured peak 1.130,
-    final 0.974. Tolerances: 0.01 on the peak (the 2 ms control step and the
-    orifice law's curvature), 0.2 % on the final value."""
+    so the orifice law stays near its linearisation; measured peak 1.1301
+    (analytic 1.1284), final 0.9740 (analytic 0.9745). Tolerances, about 3x
+    those deviations, which come from the 2 ms control step and the orifice
+    law's curvature: 0.005 on the peak, 0.2 % on the final value."""
     ds, _ = sample("sample-01-slew90-L05")
     d = ds.slew_drive
     displacement = d.motors * d.motor_displacement_m3 * d.gear_ratio / (2.0 * math.pi)
@@ -72,5 +73,5 @@ def test_slew_drive_builds_the_asked_torque_as_a_second_order_loop(tmp_path):
     final = omega_e / (a + omega_e)
     zeta = (1.0 + a * tau) / (2.0 * math.sqrt(tau * (a + omega_e)))
     peak = final * (1.0 + math.exp(-math.pi * zeta / math.sqrt(1.0 - zeta**2)))
-    assert efforts.max() == pytest.approx(peak, abs=0.01)
+    assert efforts.max() == pytest.approx(peak, abs=0.005)
     assert efforts[-1] == pytest.approx(final, rel=2e-3)

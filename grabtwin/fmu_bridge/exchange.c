@@ -4,8 +4,8 @@
  *
  * Why: from Python a ctypes call costs far more than the work the FMU does
  * in a 2 ms step, and the cost grows with the number of arguments (about
- * 0.25 us for one pointer, 1.6 us for the twelve that set, doStep and get
- * need between them). Everything that stays the same from step to step
+ * 0.13 us for one pointer passed by reference, 1.6 us for the twelve that
+ * set, doStep and get need between them). Everything that stays the same from step to step
  * therefore lives in a plan filled in once; a step passes only the plan's
  * address, with the step's time and signals written beforehand into the
  * plan's io block. The FMU's own functions are called through the pointers

@@ -121,8 +121,9 @@ class EffortLoop:
     holds position, static loads and any mismatch of a supplier's FMU (its
     integrator). Driving the valve from a position error directly instead
     bounds the loop gain by the oil column (K_v < 2 zeta_h omega_h, Merritt
-    sec. 7.2): on a machine with a heavy carriage and small motors (oil
-    column at 0.5 Hz) a 1 Hz position loop limit-cycles at 200 bar."""
+    sec. 7.2): on the datasheet spec's example machine (heavy carriage,
+    small motors, oil column at 0.53 Hz) a 1 Hz position loop limit-cycled at
+    0.4 Hz with 233 bar standard deviation of the load pressure."""
 
     __slots__ = ("_ff", "_k", "_p_per_effort")
 
