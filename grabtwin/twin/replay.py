@@ -1,7 +1,9 @@
 """Simulation master: replays a recorded machine log on the twin.
 
-A fixed-step loop. The logged slew and luff angles (with their rates) are the
-reference a tracking controller follows; the grab swings freely on its ropes.
+The twin is stepped by the one stepping core (grabtwin.twin.core). The logged
+slew and luff angles, smoothed (grabtwin.twin.references: zero-phase by
+default, or causal as the live runtime has them), are the reference a
+tracking controller follows; the grab swings freely on its ropes.
 The winch is taken as ideal: the logged ``cable_length`` is the unstretched
 rope paid out, and the ropes' elasticity connects it to the grab (see
 ``Twin.set_paid_out_length``) — so a hoisting log changes the rope's rest
@@ -20,11 +22,11 @@ from __future__ import annotations
 
 import math
 import time as _time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from scipy import signal
 
 from grabtwin.io.datasheet import Datasheet
 from grabtwin.io.machine_log import MachineLog
@@ -45,13 +47,11 @@ from grabtwin.twin.drives import (
     TorqueDrive,
     hydraulic_tracking_pid,
 )
+from grabtwin.twin.core import SteppingCore
 from grabtwin.twin.machine import Twin
-from grabtwin.twin.pressures import (
-    annulus_area_m2,
-    luff_pressures_pa,
-    piston_area_m2,
-    slew_pressures_pa,
-)
+from grabtwin.twin.pressures import annulus_area_m2, piston_area_m2
+from grabtwin.twin.references import REFERENCES, CausalReference, ZeroPhaseReference
+from grabtwin.twin.simulated_log import simulated_columns
 
 
 @dataclass(frozen=True)
@@ -63,10 +63,13 @@ class ReplayOptions:
     hydraulics: str = "none"  # none | slew | full: which drives are FMUs
     fmus: FmuMappings = field(default_factory=FmuMappings)
     fmu_cache_dir: Path | None = None
+    reference: str = "zero-phase"  # zero-phase | causal (as live): grabtwin.twin.references
 
     def __post_init__(self) -> None:
         if self.hydraulics not in HYDRAULICS:
             raise ValueError(f"hydraulics: {self.hydraulics!r} is not one of {', '.join(HYDRAULICS)}")
+        if self.reference not in REFERENCES:
+            raise ValueError(f"reference: {self.reference!r} is not one of {', '.join(REFERENCES)}")
 
 
 @dataclass(frozen=True)
@@ -82,24 +85,6 @@ class ReplayResult:
     def real_time_factor(self) -> float:
         """Wall time per simulated time (< 1 is faster than real time)."""
         return self.wall_time_s / self.simulated_time_s
-
-
-def _reference(log: MachineLog, t_grid: np.ndarray, column: str, cutoff_hz: float) -> tuple[np.ndarray, np.ndarray]:
-    """Smooth reference angle and rate on the step grid.
-
-    Encoder quantisation (1e-4 rad steps) fed straight into a stiff tracking
-    loop would become torque noise of tens of bar; a zero-phase low-pass at
-    the controller's bandwidth keeps all the motion the machine really made
-    (slews, the carriage's reaction to the swing) and drops what no drive
-    could follow. The rate is the derivative of the same smooth signal, so
-    angle and rate references agree.
-    """
-    angle = np.interp(t_grid, log.time, log[column])
-    dt = t_grid[1] - t_grid[0]
-    b, a = signal.butter(2, cutoff_hz, fs=1.0 / dt)
-    # Pad with the end values: the log starts and ends at rest.
-    smooth = signal.filtfilt(b, a, angle, padtype="constant", method="gust")
-    return smooth, np.gradient(smooth, dt)
 
 
 def _check_log_fits_machine(ds: Datasheet, log: MachineLog, options: ReplayOptions) -> None:
@@ -124,102 +109,84 @@ def replay(datasheet: Datasheet, log: MachineLog, options: ReplayOptions = Repla
     _check_log_fits_machine(datasheet, log, options)
     t_log = log.time
     dt = options.timestep_s
-    n_steps = int(math.ceil((t_log[-1] - t_log[0]) / dt)) + 1
-    t_grid = t_log[0] + dt * np.arange(n_steps)
-    cutoff = options.tracking_bandwidth_hz
-    slew_ref, slew_rate_ref = _reference(log, t_grid, "slew_angle", cutoff)
-    luff_ref, luff_rate_ref = _reference(log, t_grid, "luff_angle", cutoff)
-    cable = log["cable_length"]
-    cable_ref = np.interp(t_grid, t_log, cable)
-    hoisting = bool(np.ptp(cable) > 0.0)
-    # Sample k of the log is taken at step sample_step[k] (nearest step).
-    sample_step = np.clip(np.rint((t_log - t_log[0]) / dt).astype(int), 0, n_steps - 1)
-
-    n = len(t_log)
-    out = {name: np.empty(n) for name in (
-        "slew_angle", "slew_rate", "luff_angle", "luff_rate", "cable_length",
-        "slew_torque", "luff_torque", "grab_x", "grab_y", "grab_z",
-        "valve_slew", "valve_luff", "p_slew_a", "p_slew_b", "p_luff_piston", "p_luff_rod",
-    )}
+    if options.reference == "zero-phase":
+        reference = ZeroPhaseReference(log, dt=dt, cutoff_hz=options.tracking_bandwidth_hz)
+    else:
+        reference = CausalReference(t0=float(t_log[0]), dt=dt, cutoff_hz=options.tracking_bandwidth_hz)
 
     with Twin(
-        datasheet, float(cable[0]), backend=options.backend, timestep_s=dt, options=options.model
+        datasheet, float(log["cable_length"][0]), backend=options.backend, timestep_s=dt, options=options.model
     ) as twin:
-        model = twin.model
-        twin.place(float(slew_ref[0]), float(luff_ref[0]),
-                   slew_rate=float(slew_rate_ref[0]), luff_rate=float(luff_rate_ref[0]))
-        slew_drive, luff_drive = _open_drives(datasheet, log, model, options, float(luff_ref[0]), t_grid[0])
+        if isinstance(reference, CausalReference):
+            reference.push(float(t_log[0]), *(float(log[c][0]) for c in ("slew_angle", "luff_angle", "cable_length")))
+        slew0, slew_rate0, luff0, luff_rate0 = reference.start()
+        twin.place(slew0, luff0, slew_rate=slew_rate0, luff_rate=luff_rate0)
+        slew_drive, luff_drive = open_drives(datasheet, twin.model, options, luff0, float(t_log[0]),
+                                             pressures=initial_pressures(log))
+        core = SteppingCore(twin, slew_drive, luff_drive, reference, t0=float(t_log[0]))
         try:
-            i_slew, i_luff = twin.i_slew, twin.i_luff
-            check = twin.backend.check
-            # Python floats: the loop indexes single values, where numpy
-            # scalars cost several times more per operation.
-            times, sr, srr, lr, lrr = (a.tolist() for a in (t_grid, slew_ref, slew_rate_ref, luff_ref, luff_rate_ref))
-            k = 0
             start = _time.perf_counter()
-            state = twin.read()
-            for i in range(n_steps):
-                q, qd = state.q, state.qd
-                t = times[i]
-                tau_slew = slew_drive(t, q[i_slew], qd[i_slew], sr[i], srr[i])
-                tau_luff = luff_drive(t, q[i_luff], qd[i_luff], lr[i], lrr[i])
-                while k < n and sample_step[k] == i:
-                    # The state before this step is the state at t_grid[i].
-                    out["slew_angle"][k], out["slew_rate"][k] = q[i_slew], qd[i_slew]
-                    out["luff_angle"][k], out["luff_rate"][k] = q[i_luff], qd[i_luff]
-                    out["cable_length"][k] = cable_ref[i]
-                    out["slew_torque"][k], out["luff_torque"][k] = tau_slew, tau_luff
-                    out["grab_x"][k], out["grab_y"][k], out["grab_z"][k] = twin.grab_com()
-                    out["valve_slew"][k], out["valve_luff"][k] = slew_drive.valve, luff_drive.valve
-                    for name, value in slew_drive.pressures.items():
-                        out[name][k] = value
-                    for name, value in luff_drive.pressures.items():
-                        out[name][k] = value
-                    if k % 10 == 0:
-                        check()
-                    k += 1
-                if hoisting:
-                    twin.set_paid_out_length(cable_ref[i])
-                twin.step(state, tau_slew, tau_luff)
-                state = twin.read()
-                q, qd = state.q, state.qd
-                slew_drive.finish(t, q[i_slew], qd[i_slew])
-                luff_drive.finish(t, q[i_luff], qd[i_luff])
+            if isinstance(reference, CausalReference):
+                frames = _advance_causal(core, reference, log)
+            else:
+                frames = [core.advance(chunk) for chunk in _chunks(t_log)]
             wall = _time.perf_counter() - start
-            check()
+            core.check()
         finally:
-            slew_drive.close()
-            luff_drive.close()
-
+            core.close()
+    rows = {name: np.concatenate([f.columns[name] for f in frames]) for name in frames[0].columns}
+    out = simulated_columns(datasheet, rows, slew_hydraulic=slew_drive.hydraulic, luff_hydraulic=luff_drive.hydraulic)
+    hoisting = bool(np.ptp(log["cable_length"]) > 0.0)
     # Rope paid out by the winch, as a winch encoder reports it.
-    out["cable_rate"] = np.gradient(out["cable_length"], t_log) if hoisting else np.zeros(n)
-    if not slew_drive.hydraulic:
-        out["p_slew_a"], out["p_slew_b"] = slew_pressures_pa(datasheet.slew_drive, out["slew_torque"])
-        del out["valve_slew"]
-    if not luff_drive.hydraulic:
-        out["p_luff_piston"], out["p_luff_rod"] = luff_pressures_pa(datasheet, out["luff_torque"], out["luff_angle"])
-        del out["valve_luff"]
+    out["cable_rate"] = np.gradient(out["cable_length"], t_log) if hoisting else np.zeros(len(t_log))
     columns = {"time": t_log.copy(), **out}
     return ReplayResult(
-        columns=columns, backend=options.backend, timestep_s=dt, segments=model.segments,
-        wall_time_s=wall, simulated_time_s=float(t_grid[-1] - t_grid[0]),
+        columns=columns, backend=options.backend, timestep_s=dt, segments=twin.model.segments,
+        wall_time_s=wall, simulated_time_s=float(core.time - dt - t_log[0]),
     )
 
 
-def _first_pressure(log: MachineLog, column: str) -> float | None:
-    """The recorded pressure at the start of the log, where there is one."""
-    if not log.has(column):
-        return None
-    values = log[column][np.isfinite(log[column])]
-    return float(values[0]) if len(values) else None
+# Samples per advance of the core: the divergence check runs between them,
+# so a diverged replay stops within this many samples, not at the log's end.
+CHUNK_SAMPLES = 1000
 
 
-def _open_drives(ds: Datasheet, log: MachineLog, model: MechanicalModel, options: ReplayOptions,
-                 luff0: float, t0: float):
-    """Slew and luff drives for this replay. Hydraulic drives start from the
-    recorded line pressures where the log has them (the machine's own
-    state at t0); the piston pressure is the one that holds the boom at rest,
-    so that the replay starts in equilibrium."""
+def _chunks(times: np.ndarray) -> list[np.ndarray]:
+    return [times[k:k + CHUNK_SAMPLES] for k in range(0, len(times), CHUNK_SAMPLES)]
+
+
+def _advance_causal(core: SteppingCore, reference: CausalReference, log: MachineLog) -> list:
+    """A recorded log as the live runtime sees it: each sample pushed to the
+    reference just before the twin is advanced to it."""
+    slew, luff, cable = (log[c].tolist() for c in ("slew_angle", "luff_angle", "cable_length"))
+    frames = []
+    for k, t in enumerate(log.time.tolist()):
+        if k:  # the first sample started the reference
+            reference.push(t, slew[k], luff[k], cable[k])
+        frames.append(core.advance((t,)))
+        if k % CHUNK_SAMPLES == 0:
+            core.check()
+    return frames
+
+
+def initial_pressures(log: MachineLog) -> dict[str, float]:
+    """The recorded line pressures at the start of the log: the first
+    finite value of each pressure column the log has."""
+    found = {}
+    for column in ("p_slew_a", "p_slew_b", "p_luff_piston", "p_luff_rod"):
+        if log.has(column):
+            values = log[column][np.isfinite(log[column])]
+            if len(values):
+                found[column] = float(values[0])
+    return found
+
+
+def open_drives(ds: Datasheet, model: MechanicalModel, options: ReplayOptions, luff0: float, t0: float, *,
+                pressures: Mapping[str, float]):
+    """Slew and luff drives of a twin. Hydraulic drives start from the
+    machine's line pressures at t0 where they are known (``pressures``, by
+    machine-log column); the piston pressure is the one that holds the boom
+    at rest, so that the twin starts in equilibrium."""
     dt, bw = options.timestep_s, options.tracking_bandwidth_hz
     static_luff = static_luff_torque_nm(model, luff0)
     slew_inertia = slew_inertia_about_axis_kg_m2(model, luff0)
@@ -230,16 +197,13 @@ def _open_drives(ds: Datasheet, log: MachineLog, model: MechanicalModel, options
         if options.hydraulics in ("slew", "full"):
             sd = ds.slew_drive
             mean = 0.5 * (sd.supply_pressure_pa + sd.tank_pressure_pa)
-            p_a = _first_pressure(log, "p_slew_a")
-            p_b = _first_pressure(log, "p_slew_b")
             pid = hydraulic_tracking_pid(slew_inertia, bw, sd.valve_time_constant_s, dt)
             slew = SlewFmuDrive(ds, options.fmus.slew_mapping(), pid=pid, dt=dt, t0=t0,
-                                p_a0=mean if p_a is None else p_a, p_b0=mean if p_b is None else p_b,
+                                p_a0=pressures.get("p_slew_a", mean), p_b0=pressures.get("p_slew_b", mean),
                                 cache_dir=options.fmu_cache_dir)
         if options.hydraulics == "full":
             ld = ds.luff_drive
-            p_rod = _first_pressure(log, "p_luff_rod")
-            p_rod = ld.tank_pressure_pa if p_rod is None else p_rod
+            p_rod = pressures.get("p_luff_rod", ld.tank_pressure_pa)
             force = static_luff / float(lever_arm_m(ds, luff0))
             p_piston = (force / ld.cylinders + p_rod * annulus_area_m2(ld)) / piston_area_m2(ld)
             pid = hydraulic_tracking_pid(luff_inertia, bw, ld.valve_time_constant_s, dt, initial_effort=static_luff)

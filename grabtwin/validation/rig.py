@@ -5,10 +5,9 @@ joints held) and the cases that need more than a fixed pose: a slew reference tu
 constant rate, a stiffer hold (the axial bounce sees the hold's vertical
 compliance at the boom tip), an initial rope stretch offset, and drives
 other than the hold (the slew FMU with its valve centred, the hydraulic
-drives of grabtwin.twin.drives). Every actuator has the interface of the
-drives, ``(t, q, qd, q_ref, qd_ref) -> effort`` before the step and
-``finish(t, q, qd)`` with the state after it, so the loop below is the
-replay's (grabtwin.twin.replay) without the log.
+drives of grabtwin.twin.drives). Every actuator is a
+grabtwin.twin.core.Actuator, and the rig steps the twin through the same
+core as the replay and the live runtime, with references of its own.
 
 The PD hold is critically damped at ``bandwidth_hz`` on the joint's own
 rigid inertia, effort = ff + J (w^2 (q_ref - q) + 2 w (qd_ref - qd)). It is
@@ -33,6 +32,7 @@ from grabtwin.model.parameters import (
     static_luff_torque_nm,
 )
 from grabtwin.model.urdf import HOOK, STRETCH
+from grabtwin.twin.core import Actuator, SteppingCore
 from grabtwin.twin.machine import Twin
 
 UNDAMPED = ModelOptions(bending_damping_ratio=0.0)
@@ -50,6 +50,7 @@ class PdHold:
     """Critically damped PD hold on one joint (see the module docstring)."""
 
     hydraulic = False
+    valve = math.nan
 
     def __init__(self, inertia_kg_m2: float, bandwidth_hz: float, feedforward: float = 0.0):
         w = 2.0 * math.pi * bandwidth_hz
@@ -91,9 +92,8 @@ class RigRecord:
     model: MechanicalModel = field(repr=False)
 
 
-Actuator = Callable[[float, float, float, float, float], float]
 # Builds an actuator once the twin (and so the model) exists.
-ActuatorFactory = Callable[[Twin], "object"]
+ActuatorFactory = Callable[[Twin], Actuator]
 
 
 def slew_hold(bandwidth_hz: float) -> ActuatorFactory:
@@ -146,38 +146,39 @@ def run_rig(
             luff_act.close()
 
 
+class RigReference:
+    """The rig's references: the slew turning at a constant rate from 0, the
+    luff held, the rope as built."""
+
+    def __init__(self, pose: Pose, dt: float, cable_length_m: float):
+        self._rate, self._luff, self._dt, self._cable = pose.slew_rate_rad_s, pose.luff_rad, dt, cable_length_m
+
+    def start(self) -> tuple[float, float, float, float]:
+        return 0.0, self._rate, self._luff, 0.0
+
+    def steps(self, i0: int, i1: int) -> np.ndarray:
+        t = np.arange(i0, i1) * self._dt
+        return np.column_stack([self._rate * t, np.full_like(t, self._rate), np.full_like(t, self._luff),
+                                np.zeros_like(t), np.full_like(t, self._cable)])
+
+
+# Samples per advance of the core, between two divergence checks.
+CHECK_EVERY_SAMPLES = 100
+
+
 def _loop(twin: Twin, pose: Pose, slew_act, luff_act, duration_s, dt, sample_every) -> RigRecord:
     n = round(duration_s / dt)
-    i_s, i_l, i_x = twin.i_slew, twin.i_luff, twin.i_stretch
-    rate = pose.slew_rate_rad_s
-    times, coms, slews, luffs, stretches = [], [], [], [], []
-    pressures: dict[str, list[float]] = {}
-    check = twin.backend.check
-    st = twin.read()
-    for i in range(n + 1):
-        t = i * dt
-        q, qd = st.q, st.qd
-        tau_s = slew_act(t, q[i_s], qd[i_s], rate * t, rate)
-        tau_l = luff_act(t, q[i_l], qd[i_l], pose.luff_rad, 0.0)
-        if i % sample_every == 0:
-            times.append(t)
-            coms.append(twin.grab_com())
-            slews.append(q[i_s])
-            luffs.append(q[i_l])
-            stretches.append(q[i_x])
-            for source in (slew_act, luff_act):
-                for name, value in source.pressures.items():
-                    pressures.setdefault(name, []).append(value)
-            if i % (100 * sample_every) == 0:
-                check()
-        twin.step(st, tau_s, tau_l)
-        st = twin.read()
-        slew_act.finish(t, st.q[i_s], st.qd[i_s])
-        luff_act.finish(t, st.q[i_l], st.qd[i_l])
-    check()
+    core = SteppingCore(twin, slew_act, luff_act, RigReference(pose, dt, twin.model.cable_length_m))
+    sample_times = np.arange(0, n + 1, sample_every) * dt
+    frames = []
+    for k in range(0, len(sample_times), CHECK_EVERY_SAMPLES):
+        frames.append(core.advance(sample_times[k:k + CHECK_EVERY_SAMPLES]))
+        core.check()
+    col = {name: np.concatenate([f.columns[name] for f in frames]) for name in frames[0].columns}
+    names = [*slew_act.pressures, *luff_act.pressures]
     return RigRecord(
-        np.array(times), np.array(coms), np.array(slews), np.array(luffs), np.array(stretches),
-        {k: np.array(v) for k, v in pressures.items()}, twin.model,
+        sample_times, np.column_stack([col["grab_x"], col["grab_y"], col["grab_z"]]), col["slew_angle"],
+        col["luff_angle"], col["rope_stretch"], {k: col[k] for k in names}, twin.model,
     )
 
 
@@ -189,6 +190,7 @@ class CentredSlewFmu:
     carriage's rate at t + dt."""
 
     hydraulic = True
+    valve = 0.0  # held centred
 
     def __init__(self, datasheet: Datasheet, *, dt: float, p_a0: float, p_b0: float, cache_dir=None):
         from grabtwin.fmu_bridge import FmuCoupling

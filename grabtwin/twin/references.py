@@ -1,0 +1,136 @@
+"""What the drives follow: the references of the stepping core (grabtwin.twin.core).
+
+Encoder quantisation (1e-4 rad steps) fed straight into a stiff tracking loop
+would become torque noise of tens of bar, so the logged angles are low-passed
+at the tracking controller's bandwidth: that keeps all the motion the machine
+really made (slews, the carriage's reaction to the swing) and drops what no
+drive could follow. The rate reference is the derivative of the same smooth
+signal, so angle and rate agree. The winch's paid-out length is followed as
+logged (linear between samples).
+
+Two filters, one purpose:
+
+* ``ZeroPhaseReference`` — offline, a whole log known in advance: a
+  2nd-order Butterworth run forwards and backwards (no phase lag). The
+  calibration and ``grabtwin simulate`` use it by default.
+* ``CausalReference`` — live, fed each sample as it is accepted: the same
+  Butterworth run forwards only, on the samples known so far (linear between
+  them, the last one held beyond it): no look-ahead, a group delay of
+  sqrt(2)/omega_c (0.23 s at 1 Hz), which shifts the motion in time and
+  leaves the swing it excites alike (|H| >= 0.9996 at the swing's < 0.5 Hz).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy import linalg, signal
+
+from grabtwin.io.machine_log import MachineLog
+from grabtwin.twin.core import REFERENCE_WIDTH
+
+REFERENCES = ("zero-phase", "causal")
+
+
+class ZeroPhaseReference:
+    """References of a whole log on the step grid t0 + i dt, computed once.
+    Steps past the log's end hold its last values."""
+
+    def __init__(self, log: MachineLog, *, dt: float, cutoff_hz: float):
+        t_log = log.time
+        n_steps = int(math.ceil((t_log[-1] - t_log[0]) / dt)) + 1
+        t_grid = t_log[0] + dt * np.arange(n_steps)
+        table = np.empty((n_steps, REFERENCE_WIDTH))
+        b, a = signal.butter(2, cutoff_hz, fs=1.0 / dt)
+        for col, name in ((0, "slew_angle"), (2, "luff_angle")):
+            angle = np.interp(t_grid, t_log, log[name])
+            # Pad with the end values: the log starts and ends at rest.
+            smooth = signal.filtfilt(b, a, angle, padtype="constant", method="gust")
+            table[:, col], table[:, col + 1] = smooth, np.gradient(smooth, dt)
+        table[:, 4] = np.interp(t_grid, t_log, log["cable_length"])
+        self.t0, self.n_steps = float(t_log[0]), n_steps
+        self._table = table
+
+    def start(self) -> tuple[float, float, float, float]:
+        """Slew angle and rate, luff angle and rate at the first step."""
+        return tuple(float(v) for v in self._table[0, :4])
+
+    def steps(self, i0: int, i1: int) -> np.ndarray:
+        if i1 <= self.n_steps:
+            return self._table[i0:i1]
+        return self._table[np.minimum(np.arange(i0, i1), self.n_steps - 1)]
+
+
+def _butterworth_foh(cutoff_hz: float, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The 2nd-order Butterworth low-pass y'' = w^2 (u - y) - sqrt(2) w y',
+    state (y, y'), discretised exactly for an input linear over each step
+    (first-order hold): x+ = Phi x + G0 u_i + G1 (u_{i+1} - u_i) / dt."""
+    w = 2.0 * math.pi * cutoff_hz
+    m = np.zeros((4, 4))
+    m[0, 1] = 1.0
+    m[1, 0], m[1, 1], m[1, 2] = -w * w, -math.sqrt(2.0) * w, w * w
+    m[2, 3] = 1.0  # u' = the constant slope over the step
+    e = linalg.expm(m * dt)
+    return e[:2, :2], e[:2, 2], e[:2, 3]
+
+
+class CausalReference:
+    """References from samples as they arrive (``push``), never ahead of the
+    last one. The filter starts at the first sample, at rest there unless
+    the sample carries the joint's rate."""
+
+    def __init__(self, *, t0: float, dt: float, cutoff_hz: float):
+        self.t0, self.dt = float(t0), float(dt)
+        self._phi, self._g0, self._g1 = _butterworth_foh(cutoff_hz, dt)
+        self._samples: list[tuple[float, float, float, float]] = []  # (t, slew, luff, cable), the last two
+        self._x: np.ndarray | None = None  # (2, 2): (angle, rate) of slew and luff at step self._i
+        self._u: np.ndarray | None = None  # filter input at step self._i
+        self._i = 0
+
+    def push(self, t: float, slew: float, luff: float, cable: float, *,
+             slew_rate: float = math.nan, luff_rate: float = math.nan) -> None:
+        """An accepted sample (machine time increasing)."""
+        if self._x is None:
+            self._x = np.array([[slew, slew_rate if math.isfinite(slew_rate) else 0.0],
+                                [luff, luff_rate if math.isfinite(luff_rate) else 0.0]])
+            self._u = np.array([slew, luff])
+        self._samples = [*self._samples[-1:], (float(t), float(slew), float(luff), float(cable))]
+
+    def start(self) -> tuple[float, float, float, float]:
+        """Slew angle and rate, luff angle and rate at the first sample."""
+        if self._x is None:
+            raise RuntimeError("CausalReference: no sample pushed yet")
+        (s, sr), (l, lr) = self._x.tolist()
+        return s, sr, l, lr
+
+    def _input(self, t: float) -> tuple[float, float, float]:
+        """Slew, luff and cable at machine time t: linear between the last two
+        samples, the last one held beyond it (the older ones are behind every
+        step still to come)."""
+        s = self._samples
+        if len(s) == 1 or t >= s[-1][0]:
+            return s[-1][1:]
+        (ta, *a), (tb, *b) = s
+        f = max(0.0, (t - ta) / (tb - ta))
+        return tuple(x + f * (y - x) for x, y in zip(a, b))
+
+    def steps(self, i0: int, i1: int) -> np.ndarray:
+        if self._x is None:
+            raise RuntimeError("CausalReference: no sample pushed yet")
+        if i0 != self._i:
+            raise ValueError(f"CausalReference: steps asked from {i0}, the filter is at step {self._i}")
+        out = np.empty((i1 - i0, REFERENCE_WIDTH))
+        phi, g0, g1, dt = self._phi, self._g0, self._g1, self.dt
+        x, u = self._x, self._u
+        for j in range(i1 - i0):
+            t = self.t0 + (i0 + j) * dt
+            out[j, 0], out[j, 1] = x[0]
+            out[j, 2], out[j, 3] = x[1]
+            *u_next, cable = self._input(t + dt)
+            out[j, 4] = self._input(t)[2]
+            u_next = np.array(u_next)
+            x = x @ phi.T + np.outer(u, g0) + np.outer((u_next - u) / dt, g1)
+            u = u_next
+        self._x, self._u, self._i = x, u, i1
+        return out
