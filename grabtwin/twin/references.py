@@ -15,7 +15,7 @@ Two filters, one purpose:
   calibration and ``grabtwin simulate`` use it by default.
 * ``CausalReference`` — live, fed each sample as it is accepted: the same
   Butterworth run forwards only, on the samples known so far (linear between
-  them, the last one held beyond it): no look-ahead, a group delay of
+  them and for at most 1.5 steps past the last): no look-ahead, a group delay of
   sqrt(2)/omega_c (0.23 s at 1 Hz), which shifts the motion in time and
   leaves the swing it excites alike (|H| >= 0.9996 at the swing's < 0.5 Hz).
 """
@@ -106,13 +106,15 @@ class CausalReference:
 
     def _input(self, t: float) -> tuple[float, float, float]:
         """Slew, luff and cable at machine time t: linear between the last two
-        samples, the last one held beyond it (the older ones are behind every
-        step still to come)."""
+        samples (the older ones are behind every step still to come). The core
+        steps through the step nearest the last sample, up to 1.5 dt past it:
+        that far the line through the last two samples goes on (a ramp stays
+        a ramp), and beyond it the last sample is held."""
         s = self._samples
-        if len(s) == 1 or t >= s[-1][0]:
+        if len(s) == 1:
             return s[-1][1:]
         (ta, *a), (tb, *b) = s
-        f = max(0.0, (t - ta) / (tb - ta))
+        f = max(0.0, min((t - ta) / (tb - ta), 1.0 + 1.5 * self.dt / (tb - ta)))
         return tuple(x + f * (y - x) for x, y in zip(a, b))
 
     def steps(self, i0: int, i1: int) -> np.ndarray:
