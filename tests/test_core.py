@@ -159,3 +159,15 @@ def test_causal_replay_swings_like_the_zero_phase_one(backend):
     # Measured on both engines: frequency 4e-6, amplitude 0.3 % apart.
     assert f0c.frequency_hz == pytest.approx(f0z.frequency_hz, rel=4e-5)
     assert f0c.amplitude == pytest.approx(f0z.amplitude, rel=0.01)
+
+
+@pytest.mark.parametrize("name", ["sample-01-slew90-L05", "sample-03-luff-slew-L08"])
+def test_both_engines_put_the_grab_at_the_same_place(name):
+    # Each engine's grab is read at the state of its joints (MuJoCo's body
+    # poses are brought up to date after mj_step): on a slewing log they agree
+    # to 6e-12 m (measured), 2 ms of swing apart (~2.5 mm) when one lags.
+    from conftest import replayed
+
+    a, b = replayed(name, "pybullet").columns, replayed(name, "mujoco").columns
+    for axis in ("grab_x", "grab_y", "grab_z"):
+        np.testing.assert_allclose(a[axis], b[axis], rtol=0, atol=5e-11, err_msg=axis)

@@ -112,6 +112,11 @@ class Backend(abc.ABC):
     def check(self) -> None:
         """Raise SimulationDiverged if the engine has left the physics."""
 
+    def kinematics_stale(self) -> None:
+        """The state was advanced behind the backend's back (a compiled
+        loop stepping the engine directly): derived quantities it caches
+        must be recomputed before they are read."""
+
     def close(self) -> None:
         pass
 

@@ -105,7 +105,9 @@ class SteppingCore:
     """A twin, its two drives and their references, stepped as one."""
 
     def __init__(self, twin: Twin, slew: Actuator, luff: Actuator, reference: Reference, *, t0: float = 0.0,
-                 observers: Sequence[Observer] = ()):
+                 observers: Sequence[Observer] = (), compiled: bool = True):
+        """``compiled=False`` keeps the loop in Python even where the C loop
+        could take it (the tests compare the two)."""
         self.twin = twin
         self.slew, self.luff = slew, luff
         self.reference = reference
@@ -113,11 +115,8 @@ class SteppingCore:
         self.dt = twin.timestep_s
         self.observers: list[Observer] = list(observers)
         self.i = 0  # the next step to take; the twin's state is at t0 + i dt
-        self._state = twin.read()
-        # The paid-out length last applied: the rope as built until it changes.
-        self._cable = twin.model.cable_length_m
         self._pressure_names = tuple(slew.pressures) + tuple(luff.pressures)
-        self._kernel = _compiled_loop(twin, slew, luff)
+        self._kernel = _compiled_loop(twin, slew, luff) if compiled else None
 
     @property
     def time(self) -> float:
@@ -143,11 +142,10 @@ class SteppingCore:
         extra = np.empty((len(times), 2 + len(self._pressure_names)))
         if self._kernel is not None:
             self._kernel.run(refs, counts, rows)
-            self._state = self.twin.read()
             extra[:, 0], extra[:, 1] = self.slew.valve, self.luff.valve
             extra[:, 2:] = np.nan  # ideal drives have no pressures
         else:
-            self._loop(refs, counts, rows, extra)
+            run_steps(self.twin, self.slew, self.luff, refs, counts, rows, extra, t0=self.t0, i0=i0)
         self.i = i1
         columns = {name: rows[:, k] for k, name in enumerate(STATE_COLUMNS)}
         columns["cable_length"] = refs[targets - i0, REF_CABLE]
@@ -158,38 +156,6 @@ class SteppingCore:
         for observer in self.observers:
             observer(frames)
         return frames
-
-    def _loop(self, refs: np.ndarray, counts: np.ndarray, rows: np.ndarray, extra: np.ndarray) -> None:
-        """The loop in Python: any drives (the C loop covers ideal ones)."""
-        twin, slew, luff = self.twin, self.slew, self.luff
-        i_s, i_l, i_x = twin.i_slew, twin.i_luff, twin.i_stretch
-        step, read = twin.step, twin.read
-        # Python floats: the loop indexes single values, where numpy scalars
-        # cost several times more per operation.
-        refs_l, counts_l = refs.tolist(), counts.tolist()
-        dt, t0, i0 = self.dt, self.t0, self.i
-        state, cable = self._state, self._cable
-        k = 0
-        for j, (sr, srr, lr, lrr, paid_out) in enumerate(refs_l):
-            t = t0 + (i0 + j) * dt
-            q, qd = state.q, state.qd
-            tau_s = slew(t, q[i_s], qd[i_s], sr, srr)
-            tau_l = luff(t, q[i_l], qd[i_l], lr, lrr)
-            for _ in range(counts_l[j]):
-                grab = twin.grab_com()
-                rows[k] = (q[i_s], qd[i_s], q[i_l], qd[i_l], q[i_x], tau_s, tau_l, grab[0], grab[1], grab[2])
-                extra[k, 0], extra[k, 1] = slew.valve, luff.valve
-                extra[k, 2:] = [*slew.pressures.values(), *luff.pressures.values()]
-                k += 1
-            if paid_out != cable:
-                twin.set_paid_out_length(paid_out)
-                cable = paid_out
-            step(state, tau_s, tau_l)
-            state = read()
-            q, qd = state.q, state.qd
-            slew.finish(t, q[i_s], qd[i_s])
-            luff.finish(t, q[i_l], qd[i_l])
-        self._state, self._cable = state, cable
 
     def check(self) -> None:
         """Raise SimulationDiverged if the engine has left the physics."""
@@ -203,5 +169,41 @@ class SteppingCore:
             self.luff.close()
 
 
+def run_steps(twin: Twin, slew: Actuator, luff: Actuator, refs: np.ndarray, counts: np.ndarray, rows: np.ndarray,
+              extra: np.ndarray, *, t0: float, i0: int = 0) -> None:
+    """The loop in Python, for any drives (steps 1-4 of the module's
+    docstring), from the twin's state now at step i0 of the grid t0 + i dt: step i0 + j follows
+    ``refs[j]`` and records ``counts[j]`` rows, into ``rows`` (STATE_COLUMNS)
+    and ``extra`` (the two valves, then the pressures of both drives). A
+    paid-out length that is NaN, or the one last applied, leaves the rope as
+    it is. grabtwin.twin.kernel runs exactly this in C for ideal drives."""
+    i_s, i_l, i_x = twin.i_slew, twin.i_luff, twin.i_stretch
+    step, read, dt = twin.step, twin.read, twin.timestep_s
+    state = read()
+    k = 0
+    # Python floats: the loop indexes single values, where numpy scalars
+    # cost several times more per operation.
+    for j, ((sr, srr, lr, lrr, paid_out), count) in enumerate(zip(refs.tolist(), counts.tolist())):
+        t = t0 + (i0 + j) * dt
+        q, qd = state.q, state.qd
+        tau_s = slew(t, q[i_s], qd[i_s], sr, srr)
+        tau_l = luff(t, q[i_l], qd[i_l], lr, lrr)
+        for _ in range(count):
+            grab = twin.grab_com()
+            rows[k] = (q[i_s], qd[i_s], q[i_l], qd[i_l], q[i_x], tau_s, tau_l, grab[0], grab[1], grab[2])
+            extra[k, 0], extra[k, 1] = slew.valve, luff.valve
+            extra[k, 2:] = [*slew.pressures.values(), *luff.pressures.values()]
+            k += 1
+        if paid_out == paid_out and paid_out != twin.paid_out_m:  # NaN == NaN is False
+            twin.set_paid_out_length(paid_out)
+        step(state, tau_s, tau_l)
+        state = read()
+        q, qd = state.q, state.qd
+        slew.finish(t, q[i_s], qd[i_s])
+        luff.finish(t, q[i_l], qd[i_l])
+
+
 def _compiled_loop(twin: Twin, slew: Actuator, luff: Actuator):
-    return None  # TEMPORARY: wired once grabtwin.twin.kernel lands
+    from grabtwin.twin.kernel import IdealLoop
+
+    return IdealLoop(twin, slew, luff) if IdealLoop.available(twin, slew, luff) else None

@@ -112,6 +112,7 @@ class Twin:
         self._efforts = np.zeros(len(layout.scalar))
         self.stretch_rest_m = 0.0
         self.stiffness_n_m = self.model.axial_stiffness_n_m
+        self.paid_out_m = self.model.cable_length_m  # the length last applied
 
     # -- placing the machine -------------------------------------------------
     def place(self, slew_rad: float, luff_rad: float, *, slew_rate=0.0, luff_rate=0.0,
@@ -135,6 +136,7 @@ class Twin:
         position of the stretch joint and the ropes' stiffness follow."""
         self.stretch_rest_m = cable_length_m - self.model.cable_length_m
         self.stiffness_n_m = self.model.axial_stiffness_at(cable_length_m)
+        self.paid_out_m = cable_length_m
 
     # -- stepping ------------------------------------------------------------
     def read(self) -> JointState:

@@ -67,6 +67,7 @@ class MujocoBackend(Backend):
         self._warnings = self._warning_count()
         self._qfrc = self.data.qfrc_applied  # a view: writes go straight to MuJoCo
         mujoco.mj_forward(m, self.data)
+        self._stale = False  # body poses (xipos, ximat) behind qpos
 
     def _check_model(self) -> None:
         m = self.model
@@ -105,6 +106,7 @@ class MujocoBackend(Backend):
             d.qpos[self._bq[i]:self._bq[i] + 4] = w / np.linalg.norm(w)
         d.qvel[self._bv] = 0.0
         mujoco.mj_forward(self.model, d)
+        self._stale = False
 
     def read(self, spherical: bool = True) -> JointState:
         d = self.data
@@ -116,6 +118,13 @@ class MujocoBackend(Backend):
 
     def link_com(self, link):
         b = self._body(link)
+        if self._stale:
+            # mj_step leaves the body poses at the state it started from, one
+            # step behind qpos; the pose of the state now is asked for (as
+            # PyBullet's forward kinematics gives it). mj_step recomputes
+            # them itself, so this changes nothing that follows.
+            mujoco.mj_kinematics(self.model, self.data)
+            self._stale = False
         quat = np.empty(4)
         mujoco.mju_mat2Quat(quat, self.data.ximat[b])
         return self.data.xipos[b].copy(), quat
@@ -130,6 +139,10 @@ class MujocoBackend(Backend):
 
     def step(self, n=1):
         mujoco.mj_step(self.model, self.data, nstep=n)
+        self._stale = True
+
+    def kinematics_stale(self):
+        self._stale = True
 
     def check(self):
         n = self._warning_count()
