@@ -9,7 +9,9 @@ column and, where there is one, the first bad row as "row <1-based data row>
   data row has as many fields as the header; trailing blank lines are
   ignored, a blank line between data rows is a row with the wrong field count.
   Parquet: the same column names; nulls are the empty cells; comments are
-  kept in the file's metadata when written by write_log.
+  kept in the file's metadata when written by write_log. A directory named
+  *.parquet is a dataset (what grabtwin.live.recorder writes): its *.parquet
+  parts in name order, concatenated, read as one file.
 - Header: a name may carry its unit as `name[unit]`; the unit must be one of
   the accepted units (grabtwin.io.units) and, for a listed column, one of its
   quantity (slew_angle[m] is an error); two headers that give the same bare
@@ -57,6 +59,10 @@ from grabtwin.io.units import (
     UNIT_FACTORS,
     VALVE_COLUMNS,
 )
+
+# Every column the contract lists, in the spec's table order (the one name
+# the stream protocol and the recorder take the column set from).
+LOG_COLUMNS: tuple[str, ...] = tuple(COLUMN_QUANTITY)
 
 _PARQUET_COMMENTS_KEY = b"grabtwin.comments"
 _HEADER = re.compile(r"^(?P<name>[^\[\]]*?)\s*\[(?P<unit>[^\[\]]*)\]$")
@@ -432,16 +438,50 @@ def _parquet_cells(column) -> _Cells:
     return _Cells(values=column.to_numpy(zero_copy_only=False), type_name=str(kind))
 
 
-def _read_parquet(path: Path, source: str, max_gap_periods: float) -> tuple[MachineLog, Callable[[int], str]]:
+def parquet_parts(path: str | Path) -> list[Path]:
+    """The files of a Parquet dataset directory, in name order (the order
+    they were written); temporary files (*.tmp) and hidden files are not parts."""
+    return sorted(p for p in Path(path).glob("*.parquet") if p.is_file() and not p.name.startswith("."))
+
+
+def read_parquet_table(path: str | Path):
+    """A Parquet file, or a dataset directory's parts concatenated, as one
+    pyarrow Table (no machine-log validation). Schema metadata (comments) is
+    the first part's. LogError names the path (and the part) on a problem."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    if not path.is_file():
+    source = str(path)
+    p = Path(path)
+    if p.is_dir():
+        parts = parquet_parts(p)
+        if not parts:
+            raise LogError(f"{source}: Parquet dataset directory without parts (no *.parquet file in it)")
+    elif p.is_file():
+        parts = [p]
+    else:
         raise FileNotFoundError(f"{source}: no such file")
-    try:
-        table = pq.read_table(path)
-    except (pa.ArrowException, OSError) as exc:
-        raise LogError(f"{source}: not a readable Parquet file ({exc})") from None
+    tables = []
+    for part in parts:
+        where = source if part is p else f"{source}: part {part.name}"
+        try:
+            tables.append(pq.read_table(part))
+        except (pa.ArrowException, OSError) as exc:
+            raise LogError(f"{where}: not a readable Parquet file ({exc})") from None
+        first, this = tables[0].schema, tables[-1].schema
+        if this.names != first.names:
+            raise LogError(f"{where}: columns {this.names} differ from the first part's {first.names} "
+                           f"(every part of a dataset has the same columns)")
+        if not this.equals(first):
+            f, g = next((f, g) for f, g in zip(this, first) if not f.equals(g))
+            raise LogError(f"{where}: column {f.name!r}: {f} differs from the first part's {g}")
+    if len(tables) == 1:
+        return tables[0]
+    return pa.concat_tables(tables).replace_schema_metadata(tables[0].schema.metadata)
+
+
+def _read_parquet(path: Path, source: str, max_gap_periods: float) -> tuple[MachineLog, Callable[[int], str]]:
+    table = read_parquet_table(path)
     metadata = table.schema.metadata or {}
     comments: tuple[str, ...] = ()
     if _PARQUET_COMMENTS_KEY in metadata:
@@ -463,7 +503,8 @@ def _read_parquet(path: Path, source: str, max_gap_periods: float) -> tuple[Mach
 # Public API
 
 def read_log(path: str | Path, *, max_gap_periods: float = 5.0) -> MachineLog:
-    """Read and validate a machine log (.csv or .parquet, by suffix)."""
+    """Read and validate a machine log (.csv or .parquet, by suffix; a
+    .parquet directory is a dataset of parts read as one file)."""
     source = str(path)
     if not (isinstance(max_gap_periods, (int, float)) and math.isfinite(max_gap_periods) and max_gap_periods > 0):
         raise ValueError(f"max_gap_periods must be a positive number (got {max_gap_periods!r})")
