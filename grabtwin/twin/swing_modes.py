@@ -1,0 +1,550 @@
+"""Swing modes of the twin from its own linearised model: frequency, damping
+ratio and mode shape of every oscillation of the hanging grab, without
+simulating, and a map of the first-mode frequencies over paid-out cable
+length and luff angle for the live runtime to publish.
+
+Which configuration
+-------------------
+The frequencies are those of the twin as the replay and the live runtime run
+it with ideal drives (``hydraulics none``), standing still after a motion:
+slew and luff each held at a fixed reference by the tracking PID of
+grabtwin.twin.controller with the gains grabtwin.twin.replay.open_drives
+gives it (fixed when the drives open: :func:`ideal_drives`), plus the
+twin's passive laws (grabtwin.twin.forces): the slew ring's Coulomb
+friction, linearised at zero rate as the viscous damper
+F / FRICTION_SMOOTHING_RAD_S of its tanh, and its viscous damping; the ropes'
+axial spring; the bending damping between rope segments.
+
+Closed loop, because the PID is soft at the swing frequencies: the boom tip
+yields to the grab's pull. Against the validation rig's stiff 20 Hz hold,
+the twin's own free swing (both engines, measured with
+grabtwin.validation.rig) is slower by 1.1e-3 tangential and 2.6e-3 /
+3.6e-3 radial (luff 55 / 75 deg) at 5 m, 2.7e-4 / 6-9e-4 at 15 m and
+2-5e-5 / 1-1.5e-4 at 40 m; the slew friction's damper alone is worth
+-8e-5 at 5 m (below 1e-5 from 15 m). Both exceed the 0.05 % the figure is
+good for, so the carriage's inertia, the tip's radius, the PID (stiffness,
+damping and integrator) and the friction are all in the model. The PID's
+integrator also acts as a negative damper below its corner frequency
+(ki / w^2 exceeds kd plus the friction's damper at the swing frequency), so
+the twin's swing grows slowly: damping ratios -0.0001 to -0.007, which the
+free swing shows too. ``drives=None`` gives the rigidly held tip instead
+(joints locked: the rope chain's own modes, grabtwin.validation.chain).
+
+The model is the one the twin was built with: at a paid-out length other
+than the built one only the stretch joint's rest length and the ropes'
+stiffness move (``Twin.set_paid_out_length``), the rope segments keep the
+built lengths and masses, and so they do here.
+
+Frequencies are damped ones (the imaginary part of the eigenvalue, what a
+fit or ESPRIT of the free swing measures); they differ from the undamped
+ones by < 3e-5.
+
+The linear model
+----------------
+For small motion about the still machine with the grab hanging plumb, the
+swing across the boom (tangential: in the y-z plane, each link turning about
+its x axis) and along it (radial: x-z plane, about y) decouple, and each
+rope link's twist about its own axis (spherical joints, no twist stiffness
+or damping) is free and decoupled from both. Per plane the coordinates are
+(Lagrange's equations with absolute link angles as in
+grabtwin.validation.chain; Meirovitch, *Fundamentals of Vibrations*,
+sec. 6.2):
+
+* tangential: the slew angle psi, which moves the boom tip sideways by
+  R_tip psi, and the absolute angle of each rope link and of the grab;
+* radial: the luff angle beta, which moves the tip by
+  L_boom (-sin beta, cos beta) dbeta, the link angles, and the stretch
+  joint, which carries the grab bouncing on the ropes (the luff couples it
+  in through the tip's vertical motion).
+
+M q'' + C q' + K q = e tau with the drive's effort tau = -kp q_j - kd q_j' + I
+and its integrator I' = -ki q_j, solved as one first-order eigenproblem.
+Everything comes from ``MechanicalModel`` and numpy/scipy; no engine is
+loaded (onboard deployments carry only PyBullet), and nothing here runs in
+the per-step loop.
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+
+from grabtwin.model.parameters import (
+    MechanicalModel,
+    luff_inertia_about_pivot_kg_m2,
+    slew_inertia_about_axis_kg_m2,
+    tip_position_m,
+)
+from grabtwin.twin.controller import PidGains, pole_placement_gains
+from grabtwin.twin.forces import FRICTION_SMOOTHING_RAD_S
+
+PLANES = ("tangential", "radial")
+TWO_PI = 2.0 * math.pi
+
+
+# -- drives -------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class IdealDrives:
+    """The tracking PIDs holding slew and luff (grabtwin.twin.controller.Pid)."""
+
+    slew: PidGains
+    luff: PidGains
+
+
+def ideal_drives(model: MechanicalModel, luff0_rad: float, bandwidth_hz: float = 1.0) -> IdealDrives:
+    """The gains the replay and the live runtime give their ideal drives
+    (grabtwin.twin.replay.open_drives): fixed when the drives open, the slew
+    gains scaled by the slew inertia at the first sample's luff
+    ``luff0_rad``; a frequency map is built for one such set and stays
+    valid while the boom luffs."""
+    return IdealDrives(
+        slew=pole_placement_gains(slew_inertia_about_axis_kg_m2(model, luff0_rad), bandwidth_hz),
+        luff=pole_placement_gains(luff_inertia_about_pivot_kg_m2(model), bandwidth_hz),
+    )
+
+
+# -- the linear system ----------------------------------------------------------
+
+@dataclass(frozen=True, eq=False)
+class PlaneSystem:
+    """M q'' + C q' + K q = e tau in one plane, tau from the drive's PID on
+    coordinate ``drive_index`` (none when the joints are locked)."""
+
+    plane: str
+    coordinates: tuple[str, ...]
+    mass: np.ndarray = field(repr=False)
+    damping: np.ndarray = field(repr=False)
+    stiffness: np.ndarray = field(repr=False)
+    drive_index: int | None
+    drive: PidGains | None
+    # Horizontal displacement of the grab's centre of mass per unit of each
+    # coordinate (in the plane): normalises the mode shapes.
+    grab_row: np.ndarray = field(repr=False)
+    kinds: tuple[str, ...]  # per coordinate: 'drive', 'swing' or 'bounce'
+
+
+@dataclass(frozen=True, eq=False)
+class _Hanging:
+    """The rope links and the grab as a planar chain of absolute angles,
+    one entry per body."""
+
+    lengths: np.ndarray  # (n links,) top joint to the next link's top joint
+    link: np.ndarray  # (n bodies,) the link each body rides on
+    mass: np.ndarray
+    depth: np.ndarray  # of its CoM below its link's top joint
+    inertia: np.ndarray  # about its CoM, normal to the plane
+    below_stretch: np.ndarray  # bool: moves with the stretch joint
+
+
+def stretch_at_rest_m(model: MechanicalModel, cable_length_m: float | None = None) -> float:
+    """The stretch joint's position with the grab hanging still at paid-out
+    length ``cable_length_m`` (Twin.set_paid_out_length's rest length plus
+    the static elongation at that length's stiffness)."""
+    length = model.cable_length_m if cable_length_m is None else cable_length_m
+    return (length - model.cable_length_m) + model.static_stretch_m(length)
+
+
+def shortest_paid_out_m(model: MechanicalModel) -> float:
+    """The shortest paid-out length the built model hangs at (its lowest
+    link shrunk to nothing); zero or less for a single-segment rope."""
+    return model.cable_length_m - model.segment_length_m
+
+
+def _hanging(model: MechanicalModel, plane: str, stretch_m: float) -> _Hanging:
+    seg, half, l = model.segment, model.rope_half, model.segment_length_m
+    low = model.segments - 1
+    g = model.grab
+    n_full = model.segments - 1
+    # Rope bodies are rods: the same transverse moment in either plane. The
+    # lowest link carries the rope_{N-1} half above the stretch joint and the
+    # rope_end half below it, rigid with each other in bending.
+    link = [*range(n_full), low, low, low + 1]
+    mass = [seg.mass_kg] * n_full + [half.mass_kg, half.mass_kg, g.mass_kg]
+    depth = [-seg.com_m[2]] * n_full + [-half.com_m[2], 0.5 * l + stretch_m - half.com_m[2], -g.com_m[2]]
+    inertia = [seg.inertia.ixx] * n_full + [half.inertia.ixx, half.inertia.ixx,
+                                             g.inertia.ixx if plane == "tangential" else g.inertia.iyy]
+    below = [False] * (n_full + 1) + [True, True]
+    lengths = np.full(model.segments + 1, l)
+    lengths[low] = l + stretch_m
+    lengths[low + 1] = 0.0
+    return _Hanging(lengths, np.array(link), np.array(mass), np.array(depth), np.array(inertia), np.array(below))
+
+
+def plane_system(model: MechanicalModel, plane: str, luff_rad: float, cable_length_m: float | None = None,
+                 *, drives: IdealDrives | None) -> PlaneSystem:
+    """The linearised twin in one plane at this luff angle and paid-out
+    length (default: the built one), its joint held by ``drives`` (None:
+    locked, and left out of the coordinates)."""
+    if plane not in PLANES:
+        raise ValueError(f"plane must be one of {', '.join(PLANES)} (got {plane!r})")
+    grav = model.gravity_m_s2
+    length = model.cable_length_m if cable_length_m is None else float(cable_length_m)
+    stretch = stretch_at_rest_m(model, length)
+    if model.segment_length_m + stretch <= 0.0:
+        raise ValueError(
+            f"paid-out length {length:g} m: the model built at {model.cable_length_m:g} m keeps its "
+            f"{model.segment_length_m:g} m segments, and hauling in below {shortest_paid_out_m(model):g} m "
+            "folds its lowest rope link upwards (no hanging equilibrium; rebuild the twin at this length)")
+    ch = _hanging(model, plane, stretch)
+    n = len(ch.lengths)
+    radial = plane == "radial"
+    # Coordinates: the joint, the link angles, and (radial) the stretch joint.
+    dim = 1 + n + (1 if radial else 0)
+    # Tip displacement per unit joint angle, horizontal in the plane and vertical.
+    if radial:
+        hx, hz = -model.boom_length_m * math.sin(luff_rad), model.boom_length_m * math.cos(luff_rad)
+    else:
+        hx, hz = tip_position_m(model, luff_rad)[0], 0.0
+    # Velocity of each body's CoM per coordinate rate, horizontal (h) and
+    # vertical (v): to first order the angles move the bodies horizontally
+    # only, the joint moves them with the tip, the stretch joint (axis down
+    # the rope) lowers what hangs below it.
+    nb = len(ch.mass)
+    h = np.zeros((nb, dim))
+    h[:, 0] = hx
+    above = np.arange(n)[None, :] < ch.link[:, None]
+    h[:, 1:1 + n] = np.where(above, ch.lengths[None, :], 0.0)
+    h[np.arange(nb), 1 + ch.link] = ch.depth
+    v = np.zeros((nb, dim))
+    v[:, 0] = hz
+    if radial:
+        v[:, -1] = np.where(ch.below_stretch, -1.0, 0.0)
+    mass = h.T @ (ch.mass[:, None] * h) + v.T @ (ch.mass[:, None] * v)
+    np.add.at(mass, (1 + ch.link, 1 + ch.link), ch.inertia)
+    # Gravity on the link angles (as in validation.chain): each link's own
+    # bodies at their depth, everything below it at the link's length.
+    stiff = np.zeros((dim, dim))
+    own = np.zeros(n)
+    np.add.at(own, ch.link, ch.mass * ch.depth)
+    per_link = np.zeros(n)
+    np.add.at(per_link, ch.link, ch.mass)
+    below = np.concatenate([np.cumsum(per_link[::-1])[::-1][1:], [0.0]])
+    stiff[1 + np.arange(n), 1 + np.arange(n)] = grav * (own + ch.lengths * below)
+    damp = np.zeros((dim, dim))
+    b = model.boom
+    m_hang = float(ch.mass.sum())
+    if radial:
+        mass[0, 0] += luff_inertia_about_pivot_kg_m2(model)
+        # The luff joint's gravity stiffness is negative: the boom's and the
+        # hanging load's moments about the pivot fall as the boom rises.
+        stiff[0, 0] = -grav * math.sin(luff_rad) * (b.mass_kg * b.com_m[0] + m_hang * model.boom_length_m)
+        stiff[-1, -1] = model.axial_stiffness_at(length)
+    else:
+        c, s = math.cos(luff_rad), math.sin(luff_rad)
+        r_com = model.pivot_radius_m + b.com_m[0] * c
+        # Exact moment of the tilted boom about the slew axis (its axial
+        # moment included, which the gain-scaling inertia leaves out).
+        mass[0, 0] += (model.upper_carriage.inertia.izz + b.inertia.izz * c * c + b.inertia.ixx * s * s
+                       + b.mass_kg * r_com**2)
+        # tanh(w / w_s) ~ w / w_s: the carriage's rate during a swing of a
+        # few centimetres is ~1e-4 rad/s, inside the regularisation band.
+        damp[0, 0] = model.slew_damping_nm_s + model.slew_friction_nm / FRICTION_SMOOTHING_RAD_S
+    # Bending damping acts on the relative rate of consecutive rope links
+    # (joints rope_1 .. rope_{N-1}); not at the sheave, not at the hook.
+    for j in range(1, model.segments):
+        i0, i1 = j, j + 1  # coordinates of links j-1 and j
+        damp[np.ix_((i0, i1), (i0, i1))] += model.bending_damping_nm_s * np.array([[1.0, -1.0], [-1.0, 1.0]])
+    joint = "luff" if radial else "slew"
+    names = [joint] + [f"rope_{j}" for j in range(n - 1)] + ["grab"] + (["rope_stretch"] if radial else [])
+    kinds = ["drive"] + ["swing"] * n + (["bounce"] if radial else [])
+    if drives is None:
+        keep = slice(1, None)
+        return PlaneSystem(plane, tuple(names[keep]), mass[keep, keep], damp[keep, keep], stiff[keep, keep],
+                           None, None, h[-1, keep].copy(), tuple(kinds[keep]))
+    return PlaneSystem(plane, tuple(names), mass, damp, stiff, 0, drives.luff if radial else drives.slew,
+                       h[-1].copy(), tuple(kinds))
+
+
+# -- modes ------------------------------------------------------------------------
+
+KINDS = ("drive", "swing", "bounce")
+
+
+@dataclass(frozen=True)
+class SwingMode:
+    """One oscillatory mode of one plane.
+
+    ``kind`` says where the mode's potential energy sits: 'swing' (gravity on
+    the rope and grab: the pendulum modes, the rope's string modes above
+    them), 'drive' (the PID and the joint) or 'bounce' (the ropes' axial
+    spring). ``order`` counts the modes of one kind and plane from 1, by
+    frequency. ``shape`` holds the complex amplitude of each coordinate (rad,
+    m for the stretch joint) for 1 m of the grab CoM's horizontal swing (the
+    grab's displacement is then real: phases are relative to it);
+    ``effort_per_m`` is the drive's effort for it [N.m per m of swing], the
+    part that shows in the pressures (0 with locked joints)."""
+
+    plane: str
+    kind: str
+    order: int
+    freq_hz: float  # damped: Im(lambda) / 2 pi
+    natural_freq_hz: float  # |lambda| / 2 pi
+    damping_ratio: float  # -Re(lambda) / |lambda|; < 0 grows
+    coordinates: tuple[str, ...]
+    shape: tuple[complex, ...]
+    effort_per_m: complex
+
+
+@dataclass(frozen=True)
+class SwingModes:
+    """All oscillatory modes of both planes, each by increasing frequency."""
+
+    tangential: tuple[SwingMode, ...]
+    radial: tuple[SwingMode, ...]
+
+    def of(self, plane: str, kind: str = "swing") -> tuple[SwingMode, ...]:
+        return tuple(m for m in getattr(self, plane) if m.kind == kind)
+
+    def first(self, plane: str) -> SwingMode:
+        """The first swing mode (the grab swinging on its ropes)."""
+        return self.of(plane)[0]
+
+
+def _state_matrix(system: PlaneSystem) -> np.ndarray:
+    """x = (q, q', I) with the PID's integrator I (held as effort, as Pid
+    holds it): tau = -kp q_j - kd q_j' + I, I' = -ki q_j about the reference."""
+    n = len(system.coordinates)
+    k, c = system.stiffness.copy(), system.damping.copy()
+    has_drive = system.drive is not None
+    if has_drive:
+        j = system.drive_index
+        k[j, j] += system.drive.kp
+        c[j, j] += system.drive.kd
+    m_inv = np.linalg.inv(system.mass)
+    dim = 2 * n + (1 if has_drive else 0)
+    a = np.zeros((dim, dim))
+    a[:n, n:2 * n] = np.eye(n)
+    a[n:2 * n, :n] = -m_inv @ k
+    a[n:2 * n, n:2 * n] = -m_inv @ c
+    if has_drive:
+        a[n:2 * n, 2 * n] = m_inv[:, j]
+        a[2 * n, j] = -system.drive.ki
+    return a
+
+
+def _eigen(system: PlaneSystem) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The oscillatory eigenvalues (Im > 0; overdamped drive poles left out)
+    by increasing frequency, their displacement shapes (n, k) and kinds (k,)
+    as indices into KINDS."""
+    n = len(system.coordinates)
+    lam, vec = np.linalg.eig(_state_matrix(system))
+    osc = np.nonzero(lam.imag > 1e-9 * np.abs(lam))[0]
+    osc = osc[np.argsort(lam.imag[osc])]
+    lam, x = lam[osc], vec[:n, osc]
+    k = system.stiffness.copy()
+    if system.drive is not None:
+        k[system.drive_index, system.drive_index] += system.drive.kp
+    # Potential energy by kind: K has no cross terms between the joint, the
+    # chain and the stretch joint, so the split is exact.
+    energy = np.real(np.conj(x) * (k @ x))
+    masks = np.array([[kind == mine for mine in system.kinds] for kind in KINDS], dtype=float)
+    return lam, x, np.argmax(masks @ energy, axis=0)
+
+
+def plane_modes(system: PlaneSystem) -> tuple[SwingMode, ...]:
+    """Every oscillatory mode of one plane, by increasing frequency."""
+    lam, x, kinds = _eigen(system)
+    grab = system.grab_row @ x
+    # Per metre of the grab's swing; a mode that leaves the grab still (none
+    # does in the coupled system, but a locked one might) by its largest entry.
+    tiny = np.abs(grab) <= 1e-12 * np.linalg.norm(x, axis=0)
+    scale = np.where(tiny, x[np.argmax(np.abs(x), axis=0), np.arange(x.shape[1])], grab)
+    x = x / scale[None, :]
+    if system.drive is not None:
+        g = system.drive
+        effort = -(g.kp + g.kd * lam + g.ki / lam) * x[system.drive_index]
+    else:
+        effort = np.zeros(len(lam), complex)
+    counts = dict.fromkeys(KINDS, 0)
+    modes = []
+    for i, lam_i in enumerate(lam):
+        kind = KINDS[kinds[i]]
+        counts[kind] += 1
+        mag = abs(lam_i)
+        modes.append(SwingMode(system.plane, kind, counts[kind], float(lam_i.imag) / TWO_PI, mag / TWO_PI,
+                               float(-lam_i.real / mag), system.coordinates,
+                               tuple(complex(c) for c in x[:, i]), complex(effort[i])))
+    return tuple(modes)
+
+
+def _systems(model, luff_rad, cable_length_m, drives):
+    return (plane_system(model, plane, luff_rad, cable_length_m, drives=drives) for plane in PLANES)
+
+
+def linear_swing_modes(model: MechanicalModel, luff_rad: float, cable_length_m: float | None = None, *,
+                       drives: IdealDrives | None) -> SwingModes:
+    """Every oscillatory mode of the twin standing still at this luff angle
+    with ``cable_length_m`` paid out (default: the length the model was built
+    at), held by ``drives`` (None: joints locked, the boom tip fixed)."""
+    tangential, radial = (plane_modes(s) for s in _systems(model, luff_rad, cable_length_m, drives))
+    return SwingModes(tangential, radial)
+
+
+def first_swing_frequencies_hz(model: MechanicalModel, luff_rad: float, cable_length_m: float | None = None, *,
+                               drives: IdealDrives | None) -> tuple[float, float]:
+    """(tangential, radial) damped frequency of the first swing mode [Hz]:
+    ``linear_swing_modes(...).first(plane).freq_hz`` without building the
+    mode objects."""
+    out = []
+    for system in _systems(model, luff_rad, cable_length_m, drives):
+        lam, _, kinds = _eigen(system)
+        out.append(float(lam[np.nonzero(kinds == KINDS.index("swing"))[0][0]].imag) / TWO_PI)
+    return out[0], out[1]
+
+
+# -- the frequency map ------------------------------------------------------------
+
+def _hermite_patches(u: np.ndarray, v: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """(nu-1, nv-1, 16) coefficients a[4 p + q] of t^p s^q per cell, t and s
+    the cell's local coordinates in [0, 1]: the bicubic tensor-product
+    not-a-knot spline through ``values`` (nu, nv), as Hermite patches built
+    from its node derivatives (a tensor-product spline restricted to a grid
+    line is the 1-D spline of that line's data, so the node slopes and
+    cross slopes come from 1-D splines)."""
+    du = CubicSpline(u, values, axis=0).derivative()(u)
+    dv = CubicSpline(v, values, axis=1).derivative()(v)
+    duv = CubicSpline(v, du, axis=1).derivative()(v)
+    hu, hv = np.diff(u)[:, None], np.diff(v)[None, :]
+    f = np.empty((len(u) - 1, len(v) - 1, 4, 4))
+    for a, sl_u in enumerate((slice(None, -1), slice(1, None))):
+        for b, sl_v in enumerate((slice(None, -1), slice(1, None))):
+            f[:, :, a, b] = values[sl_u, sl_v]
+            f[:, :, a, 2 + b] = dv[sl_u, sl_v] * hv
+            f[:, :, 2 + a, b] = du[sl_u, sl_v] * hu
+            f[:, :, 2 + a, 2 + b] = duv[sl_u, sl_v] * hu * hv
+    h = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [-3.0, 3.0, -2.0, -1.0], [2.0, -2.0, 1.0, 1.0]])
+    return np.einsum("pa,ijab,qb->ijpq", h, f, h).reshape(len(u) - 1, len(v) - 1, 16)
+
+
+# Default grid: the equivalent pendulum length g / omega^2 is near-linear in
+# L, and bends most at the shortest ropes (where the grab's rocking couples
+# in), so it is interpolated over log L, which packs the grid there; the
+# luff angle moves it only through the drives' compliance at the tip (a few
+# 1e-3 over the range), so a few angles carry it. Over log L, 32 x 7 keeps
+# the interpolation error below 7e-6 relative on the sample machine and the
+# spec's example machine, models built at 1 to 120 m (24 x 5: 2e-5; over L
+# itself 32 x 5: 6e-4); tests/test_swing_modes.py holds it to the 1e-4 bound.
+DEFAULT_LENGTHS = 32
+DEFAULT_LUFFS = 7
+
+
+@dataclass(frozen=True)
+class SwingFrequencyMap:
+    """First-mode swing frequencies of one built twin with one set of drive
+    gains, tabulated over paid-out cable length x luff angle and interpolated
+    (bicubic spline of g / omega^2 over (log L, luff)).
+
+    It is a cache: ``model`` and ``drives`` are what it was built from
+    (``built_from`` tells whether it answers for another pair); nothing is
+    kept between calls outside the object.
+
+    ``at`` clamps to the grid instead of raising: it runs in the live
+    publish path, where a luff angle a fraction of a degree past an end stop
+    (encoder noise, tracking overshoot) must still get its figure, and the
+    clamped one is off by ~5e-5 per degree past the end. The grid spans the datasheet's
+    luff range and its cable range, floored at the shortest length the built
+    rope can hang at (``shortest_paid_out_m``): below it the twin's own
+    chain folds and has no swing frequency; ``covers`` tells a caller whether
+    a point lies inside."""
+
+    model: MechanicalModel = field(repr=False)
+    drives: IdealDrives | None
+    cable_lengths_m: tuple[float, ...]
+    luffs_rad: tuple[float, ...]
+    # Per cell (row-major over length then luff): 16 coefficients of the
+    # tangential patch, then 16 of the radial one, as Python floats because
+    # ``at`` evaluates them one at a time (numpy scalars cost several times
+    # more per operation).
+    _log_lengths: tuple[float, ...] = field(repr=False)
+    _patches: tuple[tuple[float, ...], ...] = field(repr=False)
+
+    @classmethod
+    def build(cls, model: MechanicalModel, drives: IdealDrives | None, *, cable_range_m: tuple[float, float],
+              luff_range_rad: tuple[float, float] | None = None, lengths: int = DEFAULT_LENGTHS,
+              luffs: int = DEFAULT_LUFFS) -> SwingFrequencyMap:
+        """Tabulate over ``cable_range_m`` (floored at the built rope's
+        shortest length) x ``luff_range_rad`` (default: the model's luff
+        range), ``lengths`` log-spaced lengths by ``luffs`` angles."""
+        if lengths < 4 or luffs < 4:
+            raise ValueError(f"a bicubic map needs >= 4 points per axis (got {lengths} x {luffs})")
+        low, high = cable_range_m
+        # The floor is kept a hair above the fold so that its row is a
+        # (barely) hanging chain.
+        low = max(low, shortest_paid_out_m(model) + 1e-3 * model.segment_length_m)
+        if not 0.0 < low < high:
+            raise ValueError(f"cable range {cable_range_m} m: the built model hangs only above {low:.4g} m")
+        lo_luff, hi_luff = (model.luff_min_rad, model.luff_max_rad) if luff_range_rad is None else luff_range_rad
+        if not lo_luff < hi_luff:
+            raise ValueError(f"luff range {luff_range_rad} rad is empty")
+        u = np.linspace(math.log(low), math.log(high), lengths)
+        v = np.linspace(lo_luff, hi_luff, luffs)
+        g = model.gravity_m_s2
+        table = np.empty((lengths, luffs, 2))
+        for i, log_length in enumerate(u):
+            for j, luff in enumerate(v):
+                f = first_swing_frequencies_hz(model, float(luff), math.exp(log_length), drives=drives)
+                table[i, j] = [g / (TWO_PI * x) ** 2 for x in f]
+        patches = np.concatenate([_hermite_patches(u, v, table[:, :, k]) for k in range(2)], axis=2)
+        return cls(model, drives, tuple(np.exp(u).tolist()), tuple(v.tolist()), tuple(u.tolist()),
+                   tuple(tuple(row) for row in patches.reshape(-1, 32).tolist()))
+
+    @classmethod
+    def for_twin(cls, datasheet, model: MechanicalModel, luff0_rad: float, options) -> SwingFrequencyMap:
+        """The map of a twin opened by the replay or the live runtime:
+        ``model`` as built at the first sample, the drives' gains as
+        grabtwin.twin.replay.open_drives sets them at ``luff0_rad`` for
+        ``options`` (a ReplayOptions: its tracking bandwidth and hydraulics).
+
+        With FMU drives (hydraulics slew or full) the PID runs at the
+        bandwidth its valve can carry (hydraulic_tracking_bandwidth_hz), and
+        that is the PID taken here, as if it drove an ideal actuator: the
+        effort loop, the spool and the oil columns are not modelled, and the
+        figures are approximate. Measured against the free swing with the
+        FMU drives (hydraulics full, luff 64 deg): -8.7e-5 tangential and
+        -1.7e-3 radial at 5 m, -3.3e-5 and -5.1e-4 at 15 m; a first-order
+        effort lag at the spool's time constant halves the radial error
+        only, the mast cylinders' oil column and load-dependent valve gain
+        make the rest."""
+        from grabtwin.twin.drives import hydraulic_tracking_bandwidth_hz
+
+        bw = options.tracking_bandwidth_hz
+        drives = ideal_drives(model, luff0_rad, bw)
+        if options.hydraulics in ("slew", "full"):
+            bw_s = hydraulic_tracking_bandwidth_hz(bw, datasheet.slew_drive.valve_time_constant_s)
+            drives = IdealDrives(ideal_drives(model, luff0_rad, bw_s).slew, drives.luff)
+        if options.hydraulics == "full":
+            bw_l = hydraulic_tracking_bandwidth_hz(bw, datasheet.luff_drive.valve_time_constant_s)
+            drives = IdealDrives(drives.slew, ideal_drives(model, luff0_rad, bw_l).luff)
+        cable = datasheet.cable
+        return cls.build(model, drives, cable_range_m=(cable.length_min_m, cable.length_max_m))
+
+    def built_from(self, model: MechanicalModel, drives: IdealDrives | None) -> bool:
+        return self.model == model and self.drives == drives
+
+    def covers(self, cable_length_m: float, luff_rad: float) -> bool:
+        return (self.cable_lengths_m[0] <= cable_length_m <= self.cable_lengths_m[-1]
+                and self.luffs_rad[0] <= luff_rad <= self.luffs_rad[-1])
+
+    def at(self, cable_length_m: float, luff_rad: float) -> tuple[float, float]:
+        """(tangential, radial) first-mode swing frequency [Hz], clamped to the grid."""
+        us, vs = self._log_lengths, self.luffs_rad
+        u = math.log(min(max(cable_length_m, self.cable_lengths_m[0]), self.cable_lengths_m[-1]))
+        v = min(max(luff_rad, vs[0]), vs[-1])
+        i = min(max(bisect.bisect_right(us, u) - 1, 0), len(us) - 2)
+        j = min(max(bisect.bisect_right(vs, v) - 1, 0), len(vs) - 2)
+        t = (u - us[i]) / (us[i + 1] - us[i])
+        s = (v - vs[j]) / (vs[j + 1] - vs[j])
+        a = self._patches[i * (len(vs) - 1) + j]
+        out = []
+        for o in (0, 16):
+            r0 = ((a[o + 3] * s + a[o + 2]) * s + a[o + 1]) * s + a[o]
+            r1 = ((a[o + 7] * s + a[o + 6]) * s + a[o + 5]) * s + a[o + 4]
+            r2 = ((a[o + 11] * s + a[o + 10]) * s + a[o + 9]) * s + a[o + 8]
+            r3 = ((a[o + 15] * s + a[o + 14]) * s + a[o + 13]) * s + a[o + 12]
+            out.append(math.sqrt(self.model.gravity_m_s2 / (((r3 * t + r2) * t + r1) * t + r0)) / TWO_PI)
+        return out[0], out[1]
