@@ -84,8 +84,6 @@ def main() -> None:
 
 def _hold_run(ds, backend: str, mode: str, duration_s: float, dt: float) -> float:
     """Wall time of one whole hold run: build, load, place, step, close."""
-    import math
-
     import numpy as np
 
     from grabtwin.model.parameters import static_luff_torque_nm

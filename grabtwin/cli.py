@@ -74,6 +74,7 @@ def replay_options(args):
     return ReplayOptions(
         backend=getattr(args, "backend", "pybullet"), model=ModelOptions(segments=args.segments),
         hydraulics=args.hydraulics, fmus=FmuMappings(slew=args.slew_mapping, luff=args.luff_mapping),
+        reference=getattr(args, "reference", "zero-phase"),
     )
 
 
@@ -139,14 +140,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, required=True, metavar="OUT.csv",
                    help="simulated log (CSV, or Parquet by the .parquet suffix)")
     add_replay_arguments(p)
+    p.add_argument("--reference", choices=("zero-phase", "causal"), default="zero-phase",
+                   help="how the logged angles are smoothed into the drives' references: zero-phase "
+                        "(forwards and backwards, the whole log known) or causal (forwards only, as "
+                        "grabtwin live has them) (default zero-phase)")
     p.set_defaults(func=cmd_simulate)
 
     # Commands that live with their subsystem register themselves.
     from grabtwin.calibrate import command as calibrate_command
+    from grabtwin.live import command as live_command
+    from grabtwin.live import stream as stream_command
     from grabtwin.validation import commands as validation_commands
 
     calibrate_command.register(sub)
     validation_commands.register(sub)
+    live_command.register(sub)
+    stream_command.register(sub)
     return parser
 
 

@@ -1,0 +1,312 @@
+"""The twin beside the working machine (spec/live-stream.md).
+
+One thread does everything in order: receive a datagram, judge it by the
+stream's rules (grabtwin.live.protocol), push an accepted sample to the
+causal reference and advance the stepping core to its machine time
+(grabtwin.twin.core), hand the rows to the recorder (grabtwin.live.recorder,
+which writes in its own thread) and, at the publish rate, send a result.
+Nothing is dropped to catch up: datagrams wait in the socket's buffer (made
+large) and are taken in order, so a twin that falls behind shows it as
+lateness and catches up when the machine gives it time.
+
+Lateness is measured from the datagram's arrival at the socket (the kernel's
+receive timestamp, SO_TIMESTAMPNS, where the platform has it; the moment it
+was read otherwise) to the moment the twin has simulated up to its machine
+time. A sample whose lateness exceeds the machine-time interval to the next
+accepted sample is an overrun.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+import socket
+import struct
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from grabtwin.io.datasheet import Datasheet
+from grabtwin.live.protocol import RECV_BUFFER_BYTES, Sample, StreamGate, encode_result
+from grabtwin.live.recorder import Recorder
+from grabtwin.twin.core import Frames, SteppingCore
+from grabtwin.twin.machine import Twin
+from grabtwin.twin.references import CausalReference
+from grabtwin.twin.replay import ReplayOptions, open_drives
+from grabtwin.twin.simulated_log import simulated_columns, swing_components
+from grabtwin.twin.swing_modes import SwingFrequencyMap
+
+SOCKET_BUFFER_BYTES = 8 << 20  # ~30 s of a 1 kHz stream waiting while the twin catches up
+LATENESS_WINDOW_S = 10.0  # lateness_p99 in the results: over this much wall time
+MAX_WAIT_S = 0.05  # the longest the loop blocks: the bound on reacting to a stop
+PRESSURE_SAMPLE_COLUMNS = ("p_slew_a", "p_slew_b", "p_luff_piston", "p_luff_rod")
+
+
+@dataclass(frozen=True)
+class LiveOptions:
+    listen: tuple[str, int]
+    out_dir: Path
+    publish: tuple[str, int] | None = None
+    publish_rate_hz: float = 10.0
+    stale_after_s: float = 0.5
+    duration_s: float | None = None
+    twin: ReplayOptions = field(default_factory=ReplayOptions)
+
+
+class _Clock:
+    """Wall time as seconds since the runtime started, on one clock for
+    the kernel's timestamps and ours (CLOCK_REALTIME, which SO_TIMESTAMPNS
+    uses)."""
+
+    def __init__(self):
+        self.start_ns = time.time_ns()
+
+    def now(self) -> float:
+        return (time.time_ns() - self.start_ns) * 1e-9
+
+    def of_ns(self, ns: int) -> float:
+        return (ns - self.start_ns) * 1e-9
+
+
+class _Receiver:
+    """The UDP socket, with the arrival time of each datagram."""
+
+    def __init__(self, address: tuple[str, int], clock: _Clock):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, SOCKET_BUFFER_BYTES)
+            self._stamped = hasattr(socket, "SO_TIMESTAMPNS")
+            if self._stamped:
+                self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_TIMESTAMPNS, 1)
+            self.sock.bind(address)
+        except BaseException:
+            self.sock.close()
+            raise
+        self._clock = clock
+        self._anc = socket.CMSG_SPACE(16)
+
+    @property
+    def address(self) -> tuple[str, int]:
+        return self.sock.getsockname()[:2]
+
+    def receive(self, timeout_s: float) -> tuple[bytes, float] | None:
+        self.sock.settimeout(max(timeout_s, 0.0))
+        try:
+            if not self._stamped:
+                data = self.sock.recv(RECV_BUFFER_BYTES)
+                return data, self._clock.now()
+            data, anc, _flags, _addr = self.sock.recvmsg(RECV_BUFFER_BYTES, self._anc)
+        except (TimeoutError, BlockingIOError):
+            return None
+        for level, kind, payload in anc:
+            if level == socket.SOL_SOCKET and kind == socket.SO_TIMESTAMPNS and len(payload) >= 16:
+                sec, nsec = struct.unpack("qq", payload[:16])
+                return data, self._clock.of_ns(sec * 1_000_000_000 + nsec)
+        return data, self._clock.now()
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+class _Lateness:
+    """Lateness of every accepted sample, and of the last window of wall time."""
+
+    def __init__(self):
+        self.all: list[float] = []
+        self._recent: collections.deque[tuple[float, float]] = collections.deque()
+
+    def add(self, done_s: float, lateness_s: float) -> None:
+        self.all.append(lateness_s)
+        self._recent.append((done_s, lateness_s))
+
+    def recent_p99(self, now_s: float) -> float:
+        while self._recent and self._recent[0][0] < now_s - LATENESS_WINDOW_S:
+            self._recent.popleft()
+        if not self._recent:
+            return math.nan
+        return float(np.percentile([x for _, x in self._recent], 99))
+
+
+class _LiveTwin:
+    """The twin, its core and its references, built at the first sample."""
+
+    def __init__(self, ds: Datasheet, options: ReplayOptions, first: Sample):
+        v = first.values
+        self.reference = CausalReference(t0=first.time, dt=options.timestep_s, cutoff_hz=options.tracking_bandwidth_hz)
+        self.reference.push(first.time, v["slew_angle"], v["luff_angle"], v["cable_length"],
+                            slew_rate=v.get("slew_rate", math.nan), luff_rate=v.get("luff_rate", math.nan))
+        self.twin = Twin(ds, v["cable_length"], backend=options.backend, timestep_s=options.timestep_s,
+                         options=options.model)
+        try:
+            slew0, slew_rate0, luff0, luff_rate0 = self.reference.start()
+            self.twin.place(slew0, luff0, slew_rate=slew_rate0, luff_rate=luff_rate0)
+            pressures = {c: v[c] for c in PRESSURE_SAMPLE_COLUMNS if math.isfinite(v.get(c, math.nan))}
+            slew, luff = open_drives(ds, self.twin.model, options, luff0, first.time, pressures=pressures)
+            self.core = SteppingCore(self.twin, slew, luff, self.reference, t0=first.time)
+            self.frequencies = SwingFrequencyMap.for_twin(ds, self.twin.model, luff0, options)
+        except BaseException:
+            self.twin.close()
+            raise
+        self._ds = ds
+        self._first = first
+
+    def advance(self, sample: Sample) -> Frames:
+        """Simulate up to this accepted sample (the first one started the reference)."""
+        if sample is not self._first:
+            v = sample.values
+            self.reference.push(sample.time, v["slew_angle"], v["luff_angle"], v["cable_length"])
+        return self.core.advance((sample.time,))
+
+    def rows(self, frames: Frames) -> dict[str, float]:
+        """The simulated log's row of the last frame, with the swing."""
+        core = self.core
+        cols = simulated_columns(self._ds, frames.columns, slew_hydraulic=core.slew.hydraulic,
+                                 luff_hydraulic=core.luff.hydraulic)
+        row = {"time": float(frames.time[-1]), **{k: float(v[-1]) for k, v in cols.items()}}
+        tangential, radial = swing_components(self.twin.model, row["slew_angle"], row["luff_angle"],
+                                              row["grab_x"], row["grab_y"])
+        row["swing_tangential"], row["swing_radial"] = float(tangential), float(radial)
+        return row
+
+    def close(self) -> None:
+        try:
+            self.core.close()
+        finally:
+            self.twin.close()
+
+
+@dataclass
+class LiveSummary:
+    counters: dict[str, int]
+    overruns: int
+    lateness_s: dict[str, float]
+    real_time_factor: float
+    simulated_s: float
+    wall_s: float
+    stale_periods: int
+    backend: str
+    hydraulics: str
+
+    def as_dict(self) -> dict:
+        return {
+            **self.counters, "overruns": self.overruns,
+            "lateness_p50_s": self.lateness_s["p50"], "lateness_p99_s": self.lateness_s["p99"],
+            "lateness_max_s": self.lateness_s["max"], "real_time_factor": self.real_time_factor,
+            "simulated_s": self.simulated_s, "wall_s": self.wall_s, "stale_periods": self.stale_periods,
+            "backend": self.backend, "hydraulics": self.hydraulics,
+        }
+
+
+def run_live(ds: Datasheet, options: LiveOptions, *, stop: threading.Event | None = None,
+             ready=None) -> LiveSummary:
+    """Run until ``stop`` is set or ``duration_s`` of wall time has passed;
+    ``ready(address)`` is called once the socket listens."""
+    stop = stop or threading.Event()
+    clock = _Clock()
+    receiver = _Receiver(options.listen, clock)
+    publisher = socket.socket(socket.AF_INET, socket.SOCK_DGRAM) if options.publish else None
+    recorder = Recorder(options.out_dir)
+    gate = StreamGate()
+    lateness = _Lateness()
+    live: _LiveTwin | None = None
+    last_row: dict[str, float] = {}
+    stepping_s = 0.0
+    overruns = 0
+    stale_periods = 0
+    stale = False
+    previous: tuple[float, float] | None = None  # (machine time, lateness) of the last accepted sample
+    last_accept_wall = -math.inf
+    result_seq = 0
+    period = 1.0 / options.publish_rate_hz
+    started = clock.now()
+    next_publish = started
+    deadline = math.inf if options.duration_s is None else started + options.duration_s
+    try:
+        if ready is not None:
+            ready(receiver.address)
+        while not stop.is_set():
+            now = clock.now()
+            if now >= deadline:
+                break
+            wait = min(MAX_WAIT_S, next_publish - now, deadline - now)
+            got = receiver.receive(wait)
+            if got is not None:
+                data, arrival = got
+                sample = gate.offer(data)
+                if sample is not None:
+                    t_start = clock.now()
+                    if live is None:
+                        live = _LiveTwin(ds, options.twin, sample)
+                    frames = live.advance(sample)
+                    done = clock.now()
+                    stepping_s += done - t_start
+                    late = done - arrival
+                    lateness.add(done, late)
+                    if previous is not None and previous[1] > sample.time - previous[0]:
+                        overruns += 1
+                    previous = (sample.time, late)
+                    last_row = live.rows(frames)
+                    recorder.append_sample(sample)
+                    recorder.append("twin", last_row)
+                    recorder.append_timing(sample.seq, sample.time, arrival, done)
+                    last_accept_wall = done
+                    stale = False
+            now = clock.now()
+            if live is not None and not stale and now - last_accept_wall > options.stale_after_s:
+                stale = True
+                stale_periods += 1
+            if now >= next_publish:
+                if live is not None:
+                    live.core.check()  # a diverged twin stops here, not its recording
+                if publisher is not None:
+                    status = "starting" if live is None else ("stale" if stale else "ok")
+                    result = _result(result_seq, status, live, last_row, lateness.recent_p99(now), gate)
+                    publisher.sendto(encode_result(result), options.publish)
+                    result_seq += 1
+                next_publish = max(next_publish + period, now)
+    finally:
+        wall = clock.now() - started
+        simulated = 0.0 if live is None else live.core.time - live.core.t0
+        summary = LiveSummary(
+            counters=gate.counts(), overruns=overruns, lateness_s=_percentiles(lateness.all),
+            real_time_factor=stepping_s / simulated if simulated > 0 else math.nan, simulated_s=simulated,
+            wall_s=wall, stale_periods=stale_periods, backend=options.twin.backend,
+            hydraulics=options.twin.hydraulics,
+        )
+        try:
+            recorder.close(summary.as_dict())
+        finally:
+            receiver.close()
+            if publisher is not None:
+                publisher.close()
+            if live is not None:
+                live.close()
+    return summary
+
+
+def _percentiles(values: list[float]) -> dict[str, float]:
+    if not values:
+        return {"p50": math.nan, "p99": math.nan, "max": math.nan}
+    a = np.asarray(values)
+    return {"p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)), "max": float(a.max())}
+
+
+RESULT_STATE = ("slew_angle", "luff_angle", "cable_length", "grab_x", "grab_y", "grab_z",
+                "swing_tangential", "swing_radial")
+
+
+def _result(seq: int, status: str, live: _LiveTwin | None, row: dict[str, float], p99: float,
+            gate: StreamGate) -> dict:
+    result = {"seq": seq, "time": None if live is None else live.core.time, "status": status}
+    for name in RESULT_STATE:
+        result[name] = row.get(name)
+    if live is not None and row:
+        result["freq_tangential"], result["freq_radial"] = live.frequencies.at(row["cable_length"], row["luff_angle"])
+    else:
+        result["freq_tangential"] = result["freq_radial"] = None
+    result["lateness_p99"] = p99
+    result.update(gate.counts())
+    return result

@@ -1,0 +1,225 @@
+"""``grabtwin live`` beside a machine played by ``grabtwin stream``: real UDP
+sockets on loopback, the commands as a user runs them (subprocesses)."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import SAMPLE_DIR, sample
+from grabtwin.io.machine_log import read_log, write_log
+from grabtwin.live.recorder import read_recording
+from grabtwin.live.stream import hostile_datagrams, play_datagrams
+
+DATASHEET = SAMPLE_DIR / "sample-01-slew90-L05.toml"
+LOG = SAMPLE_DIR / "sample-01-slew90-L05.csv"
+CLI = [sys.executable, "-m", "grabtwin.cli"]
+
+
+class Subscriber:
+    """Collects the live twin's results on a socket of its own."""
+
+    def __init__(self):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.1)
+        self.results: list[tuple[float, dict]] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    @property
+    def address(self) -> str:
+        return f"127.0.0.1:{self.sock.getsockname()[1]}"
+
+    def _run(self):
+        while not self._stop.is_set():
+            try:
+                data = self.sock.recv(65536)
+            except TimeoutError:
+                continue
+            self.results.append((time.monotonic(), json.loads(data)))
+
+    def close(self):
+        self._stop.set()
+        self._thread.join()
+        self.sock.close()
+
+
+def start_live(out: Path, *extra: str, backend: str = "pybullet", publish: str | None = None):
+    """Start `grabtwin live`; (process, its port) once it prints that it listens."""
+    args = [*CLI, "live", str(DATASHEET), "--listen", "127.0.0.1:0", "--out", str(out), "--backend", backend, *extra]
+    if publish:
+        args += ["--publish", publish]
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    line = proc.stdout.readline()  # the contract: one line, flushed, when ready
+    assert line.startswith("listening on udp://127.0.0.1:"), (line, proc.stderr.read() if proc.poll() else "")
+    return proc, int(line.strip().rsplit(":", 1)[1])
+
+
+def stop_live(proc, sig=signal.SIGTERM, within_s: float = 2.0) -> float:
+    """Signal the twin; seconds until it exited (asserted 0)."""
+    t0 = time.monotonic()
+    proc.send_signal(sig)
+    try:
+        rc = proc.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        raise
+    took = time.monotonic() - t0
+    out, err = proc.communicate()
+    if sig != signal.SIGKILL:
+        assert rc == 0, err
+    return took
+
+
+def swing_peak(columns, segment):
+    from grabtwin.spectra.signals import signal_components
+
+    comps = signal_components(columns, ["grab_tangential"], segment=segment)["grab_tangential"]
+    return max(comps, key=lambda c: c.amplitude)
+
+
+@pytest.mark.parametrize("backend", ["pybullet", "mujoco"])
+def test_live_equals_offline(tmp_path, backend):
+    """A sample log streamed into the live twin swings as `grabtwin simulate`
+    of the same log: same frequency within 0.2 %, amplitude within 5 %."""
+    from grabtwin.spectra.signals import longest_free_segment
+
+    sub = Subscriber()
+    proc, port = start_live(tmp_path / "rec", backend=backend, publish=sub.address)
+    try:
+        streamed = subprocess.run([*CLI, "stream", str(LOG), "--to", f"127.0.0.1:{port}", "--speed", "10"],
+                                  capture_output=True, text=True, timeout=60)
+        assert streamed.returncode == 0, streamed.stderr
+        time.sleep(0.3)
+        took = stop_live(proc)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        sub.close()
+    assert took < 2.0
+    subprocess.run([*CLI, "simulate", str(DATASHEET), str(LOG), "--out", str(tmp_path / "sim.csv"), "--backend",
+                    backend], check=True, capture_output=True)
+    recorded = read_log(LOG)
+    segment = longest_free_segment(recorded.columns)
+    rec = read_recording(tmp_path / "rec")
+    live = swing_peak(rec.twin.columns, segment)
+    offline = swing_peak(read_log(tmp_path / "sim.csv").columns, segment)
+    # Measured: 4e-6 and 0.3 % apart (the causal reference's delay).
+    assert live.frequency_hz == pytest.approx(offline.frequency_hz, rel=2e-3)
+    assert live.amplitude == pytest.approx(offline.amplitude, rel=0.05)
+    # Every sample accepted once, recorded once, at the log's times.
+    assert rec.summary["accepted"] == recorded.n_samples and rec.summary["malformed"] == 0
+    np.testing.assert_array_equal(rec.input.time, recorded.time)
+    np.testing.assert_array_equal(rec.twin.time, recorded.time)
+    # The results carry the twin's state and the swing frequencies at it.
+    ok = [r for _, r in sub.results if r["status"] == "ok"]
+    assert ok, [r["status"] for _, r in sub.results]
+    last = ok[-1]
+    for key in ("freq_tangential", "freq_radial", "swing_tangential", "swing_radial", "grab_x", "lateness_p99"):
+        assert isinstance(last[key], float) and math.isfinite(last[key]), key
+    assert last["freq_tangential"] == pytest.approx(offline.frequency_hz, rel=0.01)
+
+
+def test_hostile_stream(tmp_path):
+    """Malformed datagrams, duplicates, reordering, losses and a 2 s silence:
+    the twin keeps running, counts each kind exactly, records every valid
+    sample once, goes stale in the silence and comes back."""
+    ds, log = sample("sample-01-slew90-L05")
+    cut = tmp_path / "cut.csv"
+    keep = log.time < log.time[0] + 16.0
+    write_log(cut, {k: v[keep] for k, v in log.columns.items()})
+    speed = 4.0  # a silence of 8 s of machine time is 2 s of wall time
+    datagrams, expected = hostile_datagrams(read_log(cut), seed=7, malformed=0.05, duplicate=0.01, reorder=0.01,
+                                            lost=0.01, silence_at_s=6.0, silence_s=8.0)
+    sub = Subscriber()
+    proc, port = start_live(tmp_path / "rec", publish=sub.address)
+    try:
+        play_datagrams(datagrams, ("127.0.0.1", port), speed=speed)
+        time.sleep(0.5)
+        stop_live(proc)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        sub.close()
+    rec = read_recording(tmp_path / "rec")
+    counts = {k: rec.summary[k] for k in ("accepted", "malformed", "duplicate", "lost")}
+    assert counts == expected.counts()
+    assert expected.malformed > 0 and expected.duplicate > 0 and expected.lost > 0
+    # Every valid sample once, in order.
+    seqs = read_recording(tmp_path / "rec").timing["seq"]
+    assert list(seqs) == list(expected.accepted_seqs)
+    assert rec.input.n_samples == rec.twin.n_samples == expected.accepted
+    # ok before the silence, stale in it, ok after.
+    statuses = [r["status"] for _, r in sub.results]
+    first_stale = statuses.index("stale")
+    assert "ok" in statuses[:first_stale] and "ok" in statuses[first_stale:]
+    stale_s = sum(1 for s in statuses if s == "stale") / 10.0  # results at 10 Hz
+    assert 1.0 < stale_s < 2.5  # 2 s of silence less the 0.5 s until stale
+
+
+def test_sigterm_mid_stream_leaves_a_complete_recording(tmp_path):
+    proc, port = start_live(tmp_path / "rec")
+    streamer = subprocess.Popen([*CLI, "stream", str(LOG), "--to", f"127.0.0.1:{port}", "--speed", "4"],
+                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        time.sleep(3.0)
+        took = stop_live(proc)
+    finally:
+        streamer.kill()
+        streamer.wait()
+        if proc.poll() is None:
+            proc.kill()
+    assert took < 2.0
+    rec = read_recording(tmp_path / "rec")
+    assert rec.summary["accepted"] == rec.input.n_samples == rec.twin.n_samples > 100
+    assert read_log(tmp_path / "rec" / "input.parquet").n_samples == rec.summary["accepted"]
+
+
+def test_kill_9_loses_at_most_the_last_second(tmp_path):
+    sub = Subscriber()
+    proc, port = start_live(tmp_path / "rec", "--publish-rate", "20", publish=sub.address)
+    streamer = subprocess.Popen([*CLI, "stream", str(LOG), "--to", f"127.0.0.1:{port}", "--speed", "4"],
+                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        time.sleep(4.0)
+        killed_at = time.monotonic()
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=10)
+    finally:
+        streamer.kill()
+        streamer.wait()
+        sub.close()
+    # What the twin had accepted 1.2 s before it died is on disk.
+    before = [r["accepted"] for t, r in sub.results if t < killed_at - 1.2]
+    assert before and before[-1] > 100
+    log = read_log(tmp_path / "rec" / "input.parquet")
+    assert log.n_samples >= before[-1]
+    assert read_log(tmp_path / "rec" / "twin.parquet").n_samples >= before[-1]
+
+
+def test_starting_before_the_first_sample_and_port_zero(tmp_path):
+    sub = Subscriber()
+    proc, port = start_live(tmp_path / "rec", "--duration", "0.6", publish=sub.address)
+    try:
+        assert port > 0
+        rc = proc.wait(timeout=10)
+        assert rc == 0, proc.stderr.read()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        sub.close()
+    assert sub.results and all(r["status"] == "starting" and r["time"] is None for _, r in sub.results)
+    assert json.loads((tmp_path / "rec" / "summary.json").read_text())["accepted"] == 0
