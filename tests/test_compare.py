@@ -62,9 +62,10 @@ def test_broken_engine_fails_the_comparison(monkeypatch, tmp_path, capsys):
 
 
 def test_a_tighter_tolerance_than_the_engines_agree_to_fails(tmp_path):
-    # The same run with a tolerance below the measured deviation (the
-    # weakest components differ by ~1e-5) must fail: the check is live.
-    assert main(_args("sample-01-slew90-L05", tmp_path, "--tolerance", "1e-9")) == 1
+    # The same run with a tolerance below the measured deviation (since both
+    # engines' grab is read at its joints' state, the weakest components
+    # differ by ~1.6e-10) must fail: the check is live.
+    assert main(_args("sample-01-slew90-L05", tmp_path, "--tolerance", "1e-11")) == 1
 
 
 @pytest.mark.parametrize("bad", ["0", "-0.01", "1.5", "abc"])

@@ -223,3 +223,18 @@ def test_starting_before_the_first_sample_and_port_zero(tmp_path):
         sub.close()
     assert sub.results and all(r["status"] == "starting" and r["time"] is None for _, r in sub.results)
     assert json.loads((tmp_path / "rec" / "summary.json").read_text())["accepted"] == 0
+
+
+def test_lateness_percentiles_within_their_bin():
+    from grabtwin.live.runtime import _Lateness
+
+    rng = np.random.default_rng(3)
+    values = rng.lognormal(mean=math.log(4e-4), sigma=0.8, size=20000)
+    lat = _Lateness()
+    for k, v in enumerate(values):
+        lat.add(k * 1e-3, float(v))
+    s = lat.summary()
+    assert s["max"] == values.max()
+    for q in (50, 99):
+        # Log bins of 1.16 % width: the geometric middle is within 0.6 %.
+        assert s[f"p{q}"] == pytest.approx(np.percentile(values, q), rel=0.008)

@@ -105,8 +105,10 @@ def log_columns(log):
     return [c for c in LOG_COLUMNS if log.has(c)]
 
 
-def assert_samples_are_the_log(samples, log, *, first_seq=0, time_offset=0.0):
+def assert_samples_are_the_log(samples, log, *, first_seq=0, time_offset=0.0, backwards=False):
+    """Sample k carries row k of the log (row n-1-k backwards, rates negated) at the log's time k."""
     names = log_columns(log)
+    rates = {"slew_rate", "luff_rate", "cable_rate"}
     assert [s.seq for s in samples] == list(range(first_seq, first_seq + log.n_samples))
     for k, s in enumerate(samples):
         assert set(s.values) == set(names)
@@ -114,7 +116,9 @@ def assert_samples_are_the_log(samples, log, *, first_seq=0, time_offset=0.0):
         for name in names:
             if name == "time":
                 continue
-            expected = float(log[name][k])
+            expected = float(log[name][log.n_samples - 1 - k if backwards else k])
+            if backwards and name in rates:
+                expected = -expected
             assert s.values[name] == expected or (math.isnan(expected) and math.isnan(s.values[name])), name
 
 
@@ -152,7 +156,8 @@ def test_loop_continues_seq_and_time(short_log, receiver):
     period = short_log.time[-1] - short_log.time[0] + short_log.sample_period_s
     samples = receiver.samples
     assert_samples_are_the_log(samples[:n], short_log)
-    assert_samples_are_the_log(samples[n:2 * n], short_log, first_seq=n, time_offset=period)
+    # The second pass plays the log backwards: the machine returns, it never jumps.
+    assert_samples_are_the_log(samples[n:2 * n], short_log, first_seq=n, time_offset=period, backwards=True)
     assert [s.time for s in samples[2 * n:]] == [t + 2 * period for t in short_log.time[:10]]
     assert all(b.time - a.time > 0 for a, b in zip(samples, samples[1:]))
 

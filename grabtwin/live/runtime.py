@@ -112,15 +112,41 @@ class _Receiver:
 
 
 class _Lateness:
-    """Lateness of every accepted sample, and of the last window of wall time."""
+    """Lateness of the accepted samples: all of them in a histogram (the
+    twin runs for days, so memory must not grow with them), the last window
+    of wall time exactly."""
+
+    # Log-spaced bins from 1 us to 100 s: a percentile is good to 1.2 %
+    # (the bin's width), the maximum is exact.
+    EDGES = np.geomspace(1e-6, 100.0, 1601)
 
     def __init__(self):
-        self.all: list[float] = []
+        self._counts = np.zeros(len(self.EDGES) + 1, dtype=np.int64)
+        self.max = -math.inf
         self._recent: collections.deque[tuple[float, float]] = collections.deque()
 
     def add(self, done_s: float, lateness_s: float) -> None:
-        self.all.append(lateness_s)
+        self._counts[int(np.searchsorted(self.EDGES, lateness_s))] += 1
+        self.max = max(self.max, lateness_s)
         self._recent.append((done_s, lateness_s))
+
+    def percentile(self, q: float) -> float:
+        """The q-th percentile of all lateness so far (the geometric middle
+        of its bin), NaN before the first sample."""
+        total = int(self._counts.sum())
+        if total == 0:
+            return math.nan
+        i = int(np.searchsorted(np.cumsum(self._counts), math.ceil(q / 100.0 * total)))
+        if i == 0:
+            return float(self.EDGES[0])
+        if i >= len(self.EDGES):
+            return self.max
+        return float(math.sqrt(self.EDGES[i - 1] * self.EDGES[i]))
+
+    def summary(self) -> dict[str, float]:
+        if self.max == -math.inf:
+            return {"p50": math.nan, "p99": math.nan, "max": math.nan}
+        return {"p50": self.percentile(50), "p99": self.percentile(99), "max": self.max}
 
     def recent_p99(self, now_s: float) -> float:
         while self._recent and self._recent[0][0] < now_s - LATENESS_WINDOW_S:
@@ -271,7 +297,7 @@ def run_live(ds: Datasheet, options: LiveOptions, *, stop: threading.Event | Non
         wall = clock.now() - started
         simulated = 0.0 if live is None else live.core.time - live.core.t0
         summary = LiveSummary(
-            counters=gate.counts(), overruns=overruns, lateness_s=_percentiles(lateness.all),
+            counters=gate.counts(), overruns=overruns, lateness_s=lateness.summary(),
             real_time_factor=stepping_s / simulated if simulated > 0 else math.nan, simulated_s=simulated,
             wall_s=wall, stale_periods=stale_periods, backend=options.twin.backend,
             hydraulics=options.twin.hydraulics,
@@ -285,13 +311,6 @@ def run_live(ds: Datasheet, options: LiveOptions, *, stop: threading.Event | Non
             if live is not None:
                 live.close()
     return summary
-
-
-def _percentiles(values: list[float]) -> dict[str, float]:
-    if not values:
-        return {"p50": math.nan, "p99": math.nan, "max": math.nan}
-    a = np.asarray(values)
-    return {"p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)), "max": float(a.max())}
 
 
 RESULT_STATE = ("slew_angle", "luff_angle", "cable_length", "grab_x", "grab_y", "grab_z",

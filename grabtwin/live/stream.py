@@ -22,6 +22,7 @@ from typing import Callable, Iterable, Iterator
 import numpy as np
 
 from grabtwin.io.machine_log import LOG_COLUMNS, REQUIRED_COLUMNS, MachineLog
+from grabtwin.io.units import RATE_COLUMN
 from grabtwin.live.protocol import COUNTER_NAMES, BadAddress, encode_sample, json_safe, parse_address
 
 # on_sent(scheduled_s, sent_s, payload): both seconds since the stream started
@@ -97,6 +98,10 @@ def play(schedule: Iterable[tuple[float, bytes]], address: str | tuple[str, int]
     return StreamReport(sent, 0, wall, behind, stopped)
 
 
+# Rates change sign when a log is played backwards.
+_RATE_COLUMNS = frozenset(RATE_COLUMN.values())
+
+
 def _log_rows(log: MachineLog) -> tuple[list[str], list[list[float]]]:
     """The log's machine-log columns (SI) and its rows; other columns are not sent."""
     names = [c for c in LOG_COLUMNS if log.has(c)]
@@ -109,11 +114,15 @@ def stream_log(log: MachineLog, address: str | tuple[str, int], *, speed: float 
 
     seq counts 0, 1, 2, ... across passes; with loop, pass r sends time
     t_k + r * (duration + one median sample period), so time keeps
-    increasing, until stop_event is set.
+    increasing, until stop_event is set. Every other pass plays the log
+    backwards (the rates' signs turned): a machine that slewed to the dump
+    slews back to the trench, where a jump from the log's end to its start
+    would teleport the carriage, and no drive follows that.
     """
     if not (math.isfinite(speed) and speed > 0.0):
         raise ValueError(f"speed must be a finite number > 0 (got {speed!r})")
     names, rows = _log_rows(log)
+    backwards_rows = [[-v if n in _RATE_COLUMNS else v for n, v in zip(names, row)] for row in reversed(rows)]
     times = log.time.tolist()
     t0 = times[0]
     pass_s = (times[-1] - t0) + log.sample_period_s
@@ -123,7 +132,7 @@ def stream_log(log: MachineLog, address: str | tuple[str, int], *, speed: float 
         seq = 0
         offset = 0.0
         while True:
-            for t, row in zip(times, rows):
+            for t, row in zip(times, rows if done[0] % 2 == 0 else backwards_rows):
                 values = dict(zip(names, row))
                 values["time"] = t + offset
                 yield (t - t0 + offset) / speed, encode_sample(seq, values)
@@ -377,7 +386,9 @@ def register(subparsers) -> None:
     p.add_argument("--to", required=True, metavar="HOST:PORT", help="the twin's UDP address (IPv6 as [HOST]:PORT)")
     p.add_argument("--speed", type=_speed, default=1.0, metavar="X",
                    help="playback speed, a multiple of real time (default 1)")
-    p.add_argument("--loop", action="store_true", help="repeat the log until interrupted")
+    p.add_argument("--loop", action="store_true",
+                   help="repeat the log until interrupted, every other pass backwards (rates negated), so that "
+                        "the machine never jumps from the log's end to its start")
     p.set_defaults(func=cmd_stream)
 
 
