@@ -313,13 +313,14 @@ effort = {{ variable = "torque", unit = "N.m" }}
 
 @pytest.fixture(params=["compiled", "ctypes"])
 def exchange_path(request, monkeypatch):
-    """Both ways the bridge exchanges with an FMI 2.0 FMU: the compiled single
-    call (grabtwin/fmu_bridge/exchange.c) and the plain ctypes calls used where
-    no compiler is found. Failures must read the same through either."""
+    """Both ways the bridge exchanges with an FMI 2.0 / 3.0 FMU: the compiled
+    single call (grabtwin/fmu_bridge/exchange.c) and the plain ctypes calls
+    used where no compiler is found. Failures must read the same through either."""
     import grabtwin.fmu_bridge.coupling as coupling_module
 
     if request.param == "ctypes":
         monkeypatch.setattr(coupling_module, "fmi2_exchange", lambda: None)
+        monkeypatch.setattr(coupling_module, "fmi3_exchange", lambda: None)
     return request.param
 
 
@@ -403,11 +404,10 @@ p2_0 = {{ twin = "p_luff_rod", unit = "bar" }}
 
 @pytest.fixture(scope="module")
 def luff3_fmu(tmp_path_factory) -> Path:
-    pytest.importorskip("pythonfmu3")
     return build_fmu("pythonfmu3", "supplier_luff3.py", tmp_path_factory.mktemp("luff3"))
 
 
-def test_fmi3_supplier_fmu(luff3_fmu, datasheet_values, tmp_path, instance_counter):
+def test_fmi3_supplier_fmu(luff3_fmu, datasheet_values, tmp_path, instance_counter, exchange_path):
     mapping = slew_mapping(tmp_path, luff3_fmu, text=LUFF3_MAPPING)
     assert mapping.joint == "linear"
     twin = {"luff_stroke_max_m": 1.8, "p_luff_piston": 8.0e6, "p_luff_rod": 2.0e6}
@@ -415,6 +415,7 @@ def test_fmi3_supplier_fmu(luff3_fmu, datasheet_values, tmp_path, instance_count
     with FmuCoupling(mapping, datasheet_values=datasheet_values, twin_values=twin,
                      step_size_s=DT, work_dir=tmp_path) as c:
         assert c.bound.fmi_major == "3"
+        assert (c._fast is not None) == (exchange_path == "compiled")
         t = 0.0
         for _ in range(150):
             out = c.step(t, DT, position=x, rate=v, valve=u)
@@ -445,3 +446,31 @@ def test_fmi3_declared_unit_must_match_mapping(luff3_fmu, datasheet_values, tmp_
     mapping = slew_mapping(tmp_path, luff3_fmu, text=text)
     with pytest.raises(FmuMappingError, match=r"x_max_mm: the FMU declares 'x_max_mm' in 'mm' but the mapping hands it SI"):
         FmuCoupling(mapping, datasheet_values=datasheet_values, twin_values=twin, step_size_s=DT, work_dir=tmp_path)
+
+
+def test_fmi3_single_call_exchange_is_bit_identical_to_ctypes_calls(luff3_fmu, datasheet_values, tmp_path,
+                                                                   monkeypatch):
+    """The compiled FMI 3.0 exchange (fmi3SetFloat64, fmi3DoStep with its
+    out-arguments, fmi3GetFloat64 in one call) gives the very bits the plain
+    ctypes path gives, over varying inputs, with unit factors on every value."""
+    import grabtwin.fmu_bridge.coupling as coupling_module
+    from grabtwin.fmu_bridge.fastpath import fmi3_exchange
+
+    assert fmi3_exchange() is not None  # gcc is here: the fast path must build
+    mapping = slew_mapping(tmp_path, luff3_fmu, text=LUFF3_MAPPING)
+    twin = {"luff_stroke_max_m": 1.8, "p_luff_piston": 8.0e6, "p_luff_rod": 2.0e6}
+
+    def run():
+        with FmuCoupling(mapping, datasheet_values=datasheet_values, twin_values=twin,
+                         step_size_s=DT, work_dir=tmp_path) as c:
+            fast = c._fast is not None
+            outs = [(c.advance(k * DT, DT, position=0.6 + 1e-4 * k, rate=0.02 - 1e-4 * k,
+                               valve=0.3 * math.sin(0.05 * k)), *c.pressure_values) for k in range(300)]
+        return fast, outs
+
+    fast, with_exchange = run()
+    monkeypatch.setattr(coupling_module, "fmi3_exchange", lambda: None)
+    plain, without = run()
+    assert fast and not plain
+    assert with_exchange == without
+    assert len(set(with_exchange)) == len(with_exchange)  # the outputs really moved

@@ -7,7 +7,7 @@ effort (N.m or N) and the drive pressures (Pa, keyed by machine-log column).
 
 from .binding import BoundMapping, bind_mapping, resolve_parameters
 from .coupling import CouplingOutput, FmuCoupling
-from .errors import FmuError, FmuMappingError
+from .errors import FmuError, FmuFileError, FmuMappingError
 from .mapping import FmuMapping, ParameterMap, SignalMap, builtin_mapping_path, load_mapping, parse_mapping
 
 __all__ = [
@@ -15,6 +15,7 @@ __all__ = [
     "CouplingOutput",
     "FmuCoupling",
     "FmuError",
+    "FmuFileError",
     "FmuMapping",
     "FmuMappingError",
     "ParameterMap",

@@ -14,7 +14,7 @@ from typing import Any
 
 from .errors import FmuMappingError
 from .mapping import FmuMapping, ParameterMap, SignalMap
-from .units import UNITS
+from .units import QUANTITY_DIMENSIONS, UNITS, dimension_text, dimensions_match, fmu_unit
 
 # Variable types the bridge can exchange, per FMI major version.
 REAL_TYPES: Mapping[str, tuple[str, ...]] = {"2": ("Real",), "3": ("Float64",)}
@@ -30,8 +30,31 @@ _FLOAT_TYPES = ("Real", "Float64", "Float32")
 
 @dataclass(frozen=True)
 class BoundSignal:
+    """A mapped signal with the conversion that holds for this FMU:
+    twin value (SI) = sign * (scale * FMU value + offset)."""
+
     map: SignalMap
     value_reference: int
+    scale: float = 1.0  # SI per FMU unit: the mapping's unit, or the FMU's own definition
+    offset: float = 0.0  # SI at FMU value zero (an FMI unit's offset)
+
+    @property
+    def in_factor(self) -> float:
+        """FMU value = SI * in_factor + in_offset."""
+        return self.map.sign / self.scale
+
+    @property
+    def in_offset(self) -> float:
+        return -self.offset / self.scale if self.offset else 0.0
+
+    @property
+    def out_factor(self) -> float:
+        """SI = FMU value * out_factor + out_offset."""
+        return self.map.sign * self.scale
+
+    @property
+    def out_offset(self) -> float:
+        return self.map.sign * self.offset if self.offset else 0.0
 
 
 @dataclass(frozen=True)
@@ -39,6 +62,8 @@ class BoundParameter:
     map: ParameterMap
     value_reference: int
     type: str  # the FMU variable's type, e.g. "Real", "Integer", "Float64", "Int32"
+    factor: float = 1.0  # FMU value = source value * factor + offset
+    offset: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -86,36 +111,74 @@ def bind_mapping(mapping: FmuMapping, model_description: Any, fmu_name: str) -> 
             raise fail(where, f"FMU has no variable {name!r}{hint}")
         return var
 
+    definitions = getattr(md, "unitDefinitions", None) or ()
+
     def declared_unit(var):
         declared = var.unit or (var.declaredType.unit if var.declaredType is not None else None)
-        # Only a declared unit we know can be compared; an unknown symbol is the
+        # What the FMU says the unit is: its own <BaseUnit> definition, else our
+        # table's entry of the symbol. An undefined, unknown symbol is the
         # supplier's spelling and the mapping's unit stands.
-        return declared, (UNITS.get(declared) if declared else None)
+        return declared, fmu_unit(declared, definitions)
 
-    def check_unit(var, entry: SignalMap, where: str) -> None:
+    def same_scale(a: float, b: float) -> bool:
+        return abs(a - b) <= 1e-12 * max(abs(a), abs(b))
+
+    def refuse_dimensions(var, declared, known, unit, where: str, role: str) -> FmuMappingError:
+        return fail(
+            f"{where}.unit",
+            f"mapping says {unit.symbol!r} ({unit.quantity}, {dimension_text(QUANTITY_DIMENSIONS[unit.quantity])}) "
+            f"but the FMU declares {var.name!r} in {declared!r} ({known.describe()}){role}",
+        )
+
+    def check_unit(var, entry: SignalMap, where: str) -> tuple[float, float]:
+        """(scale, offset) from this FMU variable's unit to SI, checked against the mapping."""
         declared, known = declared_unit(var)
-        if known is not None and (known.quantity, known.to_si) != (entry.unit.quantity, entry.unit.to_si):
+        unit = entry.unit
+        if known is None:
+            return unit.to_si, 0.0
+        if not dimensions_match(known.dimensions, unit.quantity):
+            role = ""
+            if entry.signal in ("position", "rate", "effort"):
+                role = (f"; the mapping drives a {mapping.joint} actuator, whose {entry.signal} "
+                        f"is {_article(unit.quantity)} {unit.quantity}")
+            raise refuse_dimensions(var, declared, known, unit, where, role)
+        if same_scale(known.factor, unit.to_si) and known.offset == 0.0:
+            return unit.to_si, 0.0
+        if declared in UNITS:
+            # The mapping could have named the FMU's unit and named another.
             raise fail(
                 f"{where}.unit",
-                f"mapping says {entry.unit.symbol!r} but the FMU declares {var.name!r} in {declared!r}",
+                f"mapping says {unit.symbol!r} but the FMU declares {var.name!r} in {declared!r} "
+                f"(= {known.factor:g} {_si_symbol(unit.quantity)}"
+                f"{f' + {known.offset:g}' if known.offset else ''})",
             )
+        # A unit our table does not list (MN.m, l/min, bar gauge): the mapping
+        # names its quantity, the FMU's own definition gives the conversion.
+        return known.factor, known.offset
 
-    def check_parameter_unit(var, p: ParameterMap, where: str) -> None:
+    def check_parameter_unit(var, p: ParameterMap, where: str) -> tuple[float, float]:
+        """(factor, offset): FMU value = source value * factor + offset."""
         declared, known = declared_unit(var)
         if known is None or p.source == "literal" or p.scaled:
-            return
-        if p.unit is None:
-            if known.to_si != 1.0:
+            return p.factor, 0.0
+        source_to_si = p.factor * (p.unit.to_si if p.unit is not None else 1.0)
+        if p.unit is not None and not dimensions_match(known.dimensions, p.unit.quantity):
+            raise refuse_dimensions(var, declared, known, p.unit, where, "")
+        if same_scale(known.factor, p.unit.to_si if p.unit is not None else 1.0) and known.offset == 0.0:
+            return p.factor, 0.0
+        if declared in UNITS:
+            if p.unit is None:
                 raise fail(
                     where,
                     f"the FMU declares {var.name!r} in {declared!r} but the mapping hands it SI; "
                     f'add unit = "{declared}"',
                 )
-        elif (known.quantity, known.to_si) != (p.unit.quantity, p.unit.to_si):
             raise fail(
                 f"{where}.unit",
                 f"mapping says {p.unit.symbol!r} but the FMU declares {var.name!r} in {declared!r}",
             )
+        # The FMU's own definition converts the SI value: fmu = (si - offset) / factor.
+        return source_to_si / known.factor, (-known.offset / known.factor if known.offset else 0.0)
 
     def bind_signal(entry: SignalMap, where: str, causality: str) -> BoundSignal:
         var = find(entry.variable, where, (causality,))
@@ -127,8 +190,8 @@ def bind_mapping(mapping: FmuMapping, model_description: Any, fmu_name: str) -> 
             )
         if var.type not in REAL_TYPES[major]:
             raise fail(where, f"FMU variable {var.name!r} is {var.type}; the bridge exchanges {REAL_TYPES[major][0]} only")
-        check_unit(var, entry, where)
-        return BoundSignal(entry, var.valueReference)
+        scale, offset = check_unit(var, entry, where)
+        return BoundSignal(entry, var.valueReference, scale, offset)
 
     inputs = tuple(bind_signal(s, f"[inputs] {s.signal}", "input") for s in mapping.inputs)
     effort = bind_signal(mapping.effort, "[outputs] effort", "output")
@@ -153,8 +216,8 @@ def bind_mapping(mapping: FmuMapping, model_description: Any, fmu_name: str) -> 
             )
         if var.type not in PARAMETER_TYPES[major]:
             raise fail(where, f"FMU variable {var.name!r} is {var.type}; supported: {', '.join(PARAMETER_TYPES[major])}")
-        check_parameter_unit(var, p, where)
-        parameters.append(BoundParameter(p, var.valueReference, var.type))
+        factor, offset = check_parameter_unit(var, p, where)
+        parameters.append(BoundParameter(p, var.valueReference, var.type, factor, offset))
 
     cs = md.coSimulation
     return BoundMapping(
@@ -169,6 +232,14 @@ def bind_mapping(mapping: FmuMapping, model_description: Any, fmu_name: str) -> 
         parameters=tuple(parameters),
         log_categories=tuple(c.name for c in md.logCategories),
     )
+
+
+def _article(word: str) -> str:
+    return "an" if word[:1] in "aeiou" else "a"
+
+
+def _si_symbol(quantity: str) -> str:
+    return next(u.symbol for u in UNITS.values() if u.quantity == quantity and u.to_si == 1.0)
 
 
 def resolve_parameters(
@@ -202,7 +273,9 @@ def resolve_parameters(
             raw = pool[p.name]
             if isinstance(raw, bool) or not isinstance(raw, (int, float)):
                 raise FmuMappingError(f"{where}: {label} {p.name!r} is {raw!r}, not a number")
-            value = raw * p.factor if p.factor != 1.0 else raw
+            value = raw * bp.factor if bp.factor != 1.0 else raw
+            if bp.offset:
+                value = value + bp.offset
         if not math.isfinite(value):
             raise FmuMappingError(f"{where}: value {value!r} is not finite")
         if bp.type not in _FLOAT_TYPES:

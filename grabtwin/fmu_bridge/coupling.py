@@ -1,10 +1,19 @@
 """Run one FMI 2.0 / 3.0 co-simulation FMU as the drive of one twin actuator.
 
-Time convention (explicit co-simulation): `step(t, dt, ...)` hands the FMU the
-actuator state and valve command at `t`, advances it to `t + dt` and returns
-its effort and pressures at `t + dt`; the backend applies that effort over the
-next physics step. `initial` holds the outputs right after initialisation, for
-the very first step.
+Time convention: ``step(t, dt, ...)`` / ``advance(t, dt, ...)`` hand the FMU
+the actuator state and valve command the caller passes, advance it from
+`t` to `t + dt` and return its effort and pressures at `t + dt`. Which state
+that is, is the caller's choice: the twin (grabtwin.twin.drives) exchanges
+staggered — the joint gets the FMU's effort at the start of its step, then
+the FMU is advanced over that step with the joint's state at its *end*
+(symplectic Euler on the oil column). `initial` holds the outputs right
+after initialisation, for the very first step.
+
+The concerns are split as FMPy splits them: archive.py checks the archive
+(unzip, modelDescription, platform binary), fmi2.py and fmi3.py make the
+version's calls, fastpath.py / exchange.c the single-call exchange of
+either version; this module holds what both share — the life cycle, the
+checks and the scaling of every exchanged value, and the failure handling.
 """
 
 from __future__ import annotations
@@ -16,36 +25,35 @@ import shutil
 import struct
 import tempfile
 import weakref
-import zipfile
 from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import fmpy
 from fmpy.fmi1 import FMICallException
 
+from . import fmi2, fmi3
+from .archive import check_binary, extract, read_model_description, resolve_fmu_path
 from .binding import BoundMapping, bind_mapping, resolve_parameters
-from .errors import FmuError
+from .errors import FmuError, FmuMappingError, status_label
 from .fastpath import (
     OUTPUTS_OFFSET,
-    STAGE_GET,
     STAGE_NON_FINITE_INPUT,
     STAGE_NON_FINITE_OUTPUT,
-    STAGE_SET,
-    STAGE_STEP,
-    Fmi2Exchange,
+    STAGE_TERMINATE,
+    Exchange,
     fmi2_exchange,
+    fmi3_exchange,
 )
 from .mapping import INPUT_SIGNALS, FmuMapping
 
-_STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
 _OK_OR_WARNING = 1
 _DISCARD, _ERROR, _FATAL = 2, 3, 4
 # A communication point off by less than this fraction of a step is rounding in
 # the caller's clock; more means a step was skipped or repeated.
 _TIME_TOLERANCE_STEPS = 1e-3
+_VERSIONS = {"2": fmi2, "3": fmi3}
 
 
 @dataclass(frozen=True, slots=True)
@@ -59,14 +67,24 @@ class FmuCoupling:
     """One FMU instance bound to one actuator through a mapping.
 
     Opening it resolves the FMU (a builtin one is built through
-    grabtwin.fmus.build into `cache_dir`), checks the mapping against the
-    modelDescription, sets the parameters from `datasheet_values`
-    (flat_values of a Datasheet) and `twin_values` (SI, the names the mapping's
-    `twin` entries ask for), initialises at `start_time_s` and reads
-    `initial`. `step_size_s` is the nominal communication step: every `dt`
-    must equal it when the FMU cannot handle a variable step, and it sets the
-    tolerance on the communication points. The FMU is extracted into a fresh
-    directory under `work_dir` (default: the system's temporary directory).
+    grabtwin.fmus.build into `cache_dir`, or found there), checks the
+    mapping against the modelDescription (names, causalities, types, and
+    units: the FMU's own unit definitions convert its values where they
+    differ from the mapping's unit in scale only, and refuse a mapping whose
+    unit has other dimensions), sets the parameters from `datasheet_values`
+    (flat_values of a Datasheet) and `twin_values` (SI, the names the
+    mapping's `twin` entries ask for), initialises at `start_time_s` and
+    reads `initial`. `joint` ("rotational" or "linear"), when given, is the
+    kind of actuator the caller couples; a mapping of the other kind is
+    refused. `step_size_s` is the nominal communication step: every `dt`
+    must equal it when the FMU cannot handle a variable step, and it sets
+    the tolerance on the communication points. The FMU is extracted into a
+    fresh directory under `work_dir` (default: the system's temporary
+    directory; a relative path is taken from the current directory).
+
+    Each exchange (set inputs, doStep, get outputs) is one foreign call with
+    a plan prepared here (fastpath.py) for FMI 2.0 and 3.0 alike; without a
+    compiler the three calls are made from Python, with identical results.
 
     Use it as a context manager or call `close()`. After a failure nothing is
     left behind: the instance is freed as far as the FMI state machine allows
@@ -86,29 +104,41 @@ class FmuCoupling:
         work_dir: str | Path | None = None,
         instance_name: str | None = None,
         max_log_messages: int = 200,
+        joint: str | None = None,
     ) -> None:
         if not (math.isfinite(step_size_s) and step_size_s > 0):
             raise ValueError(f"step_size_s must be finite and positive, got {step_size_s!r}")
         if not math.isfinite(start_time_s):
             raise ValueError(f"start_time_s must be finite, got {start_time_s!r}")
+        if joint is not None and joint != mapping.joint:
+            raise FmuMappingError(
+                f"{mapping.source}: [outputs] effort: unit {mapping.effort.unit.symbol!r} makes the FMU a "
+                f"{mapping.joint} actuator, but it is coupled here on a {joint} one"
+            )
         self.mapping = mapping
         self.step_size_s = float(step_size_s)
         self._closed = True  # until an instance exists, close() has nothing to do
         self._slave: Any = None
-        self._messages: deque[str] = deque(maxlen=max_log_messages)
+        # (FMI status, formatted message), most recent last
+        self._messages: deque[tuple[int, str]] = deque(maxlen=max_log_messages)
 
-        self.fmu_path = _resolve_fmu_path(mapping, cache_dir)
-        md = _read_model_description(self.fmu_path, mapping)
+        self.fmu_path = resolve_fmu_path(mapping, cache_dir)
+        md = read_model_description(self.fmu_path)
         self.bound: BoundMapping = bind_mapping(mapping, md, str(self.fmu_path))
         parameter_values = resolve_parameters(self.bound, datasheet_values, twin_values or {})
-        _check_binary(self.fmu_path, self.bound)
+        check_binary(self.fmu_path, self.bound.fmi_major, self.bound.model_identifier)
+        self._api = _VERSIONS[self.bound.fmi_major]
 
-        self._unzip_dir = Path(tempfile.mkdtemp(prefix="grabtwin-fmu-", dir=work_dir))
+        base = Path(work_dir).absolute() if work_dir is not None else None
+        self._unzip_dir = Path(tempfile.mkdtemp(prefix="grabtwin-fmu-", dir=base)).absolute()
         # Removes the extracted files even if the caller forgets close().
         self._finalizer = weakref.finalize(self, shutil.rmtree, self._unzip_dir, True)
         try:
-            fmpy.extract(str(self.fmu_path), str(self._unzip_dir))
-            self._instantiate(instance_name or f"grabtwin_{self.bound.model_identifier}")
+            extract(self.fmu_path, self._unzip_dir)
+            b = self.bound
+            self._slave = self._api.instantiate(
+                b.instantiation_token, b.model_identifier, self._unzip_dir,
+                instance_name or f"grabtwin_{b.model_identifier}", self._log)
             self._closed = False
             self._initialise(parameter_values, float(start_time_s))
             self._prepare_step_path()
@@ -124,65 +154,24 @@ class FmuCoupling:
 
     # -- life cycle ---------------------------------------------------------
 
-    def _instantiate(self, instance_name: str) -> None:
-        b = self.bound
-        common = dict(
-            guid=b.instantiation_token,
-            unzipDirectory=str(self._unzip_dir),
-            modelIdentifier=b.model_identifier,
-            instanceName=instance_name,
-        )
-        if b.fmi_major == "2":
-            from fmpy.fmi1 import calloc, free
-            from fmpy.fmi2 import (
-                FMU2Slave,
-                fmi2CallbackAllocateMemoryTYPE,
-                fmi2CallbackFreeMemoryTYPE,
-                fmi2CallbackFunctions,
-                fmi2CallbackLoggerTYPE,
-            )
-
-            self._slave = FMU2Slave(**common)
-            callbacks = fmi2CallbackFunctions()
-            callbacks.logger = fmi2CallbackLoggerTYPE(self._log_fmi2)
-            callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-            callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-            # The logger is variadic in C; fmpy's proxy formats the message first.
-            from fmpy.logging import addLoggerProxy
-
-            addLoggerProxy(ctypes.byref(callbacks))
-            self._slave.instantiate(callbacks=callbacks, loggingOn=True)
-        else:
-            from fmpy.fmi3 import FMU3Slave
-
-            self._slave = FMU3Slave(**common)
-            self._slave.instantiate(loggingOn=True, logMessage=self._log_fmi3)
-        # All categories stay on: restricting them (fmi2SetDebugLogging) makes
-        # some FMUs drop uncategorised messages, e.g. pythonfmu's exception
-        # reports, which are exactly the ones needed. The log is bounded.
-
     def _initialise(self, parameter_values, start_time_s: float) -> None:
         s = self._slave
         for bp, value in parameter_values:
             try:
-                _set_parameter(s, self.bound.fmi_major, bp.type, bp.value_reference, value)
+                self._api.set_parameter(s, bp.type, bp.value_reference, value)
             except FMICallException as exc:
                 raise self._error(
                     f"setting parameter {bp.map.variable!r} = {value!r} failed with status "
-                    f"{_label(exc.status)} ([parameters] of {self.mapping.source})"
+                    f"{status_label(exc.status)} ([parameters] of {self.mapping.source})"
                 ) from exc
         try:
-            if self.bound.fmi_major == "2":
-                s.setupExperiment(startTime=start_time_s)
-                s.enterInitializationMode()
-            else:
-                s.enterInitializationMode(startTime=start_time_s)
-            s.exitInitializationMode()
+            self._api.initialise(s, start_time_s)
         except FMICallException as exc:
-            raise self._error(f"initialisation failed: {exc.function} returned {_label(exc.status)}") from exc
+            raise self._error(
+                f"initialisation failed: {exc.function} returned {status_label(exc.status)}") from exc
 
     def _prepare_step_path(self) -> None:
-        """Precompute everything per step: value references, buffers, factors, C functions."""
+        """Precompute everything per step: value references, buffers, factors, the exchange."""
         b = self.bound
         s = self._slave
         n_in = len(b.inputs)
@@ -194,40 +183,27 @@ class FmuCoupling:
         self._vr_out = (vr_type * n_out)(*(x.value_reference for x in outputs))
         self._val_out = (ctypes.c_double * n_out)()
         self._n_in, self._n_out = n_in, n_out
-        # (index into (position, rate, valve), FMU per SI)
-        self._in_plan = tuple((INPUT_SIGNALS.index(x.map.signal), x.map.fmu_per_si) for x in b.inputs)
-        self._effort_factor = b.effort.map.si_per_fmu
-        self._pressure_plan = tuple((x.map.signal, i + 1, x.map.si_per_fmu) for i, x in enumerate(b.pressures))
-        self._component = s.component
-        self._fmi2 = b.fmi_major == "2"
+        # (index into (position, rate, valve), FMU per SI, FMU value at SI zero)
+        self._in_plan = tuple((INPUT_SIGNALS.index(x.map.signal), x.in_factor, x.in_offset) for x in b.inputs)
+        self._effort_factor, self._effort_offset = b.effort.out_factor, b.effort.out_offset
+        self._pressure_plan = tuple(
+            (x.map.signal, i + 1, x.out_factor, x.out_offset) for i, x in enumerate(b.pressures))
         self._time_tolerance_s = _TIME_TOLERANCE_STEPS * self.step_size_s
         self._checked_dt = math.nan  # never equal: the first dt is checked
+        self._stage_names = self._api.STAGE_NAMES
+        self._plain = self._api.plain_exchange(s, self._vr_in, n_in, self._val_in, self._vr_out, n_out,
+                                               self._val_out)
+        # Looked up here, by name, so that tests can take the compiled path away.
+        fn = fmi2_exchange() if b.fmi_major == "2" else fmi3_exchange()
         self._fast = None
-        if b.fmi_major == "2":
-            self._c_set = s.dll.fmi2SetReal
-            self._c_get = s.dll.fmi2GetReal
-            self._c_step = s.dll.fmi2DoStep
-            fast = fmi2_exchange()
-            if fast is not None:
-                self._fast = Fmi2Exchange(
-                    fast, _address(self._component), (self._c_set, self._c_step, self._c_get),
-                    vr_in=[x.value_reference for x in b.inputs], in_signal=[k for k, _ in self._in_plan],
-                    in_factor=[f for _, f in self._in_plan], vr_out=[x.value_reference for x in outputs],
-                    out_factor=[self._effort_factor] + [f for _, _, f in self._pressure_plan])
-        else:
-            self._c_set = s.dll.fmi3SetFloat64
-            self._c_get = s.dll.fmi3GetFloat64
-            self._c_step = s.dll.fmi3DoStep
-            self._ev = ctypes.c_bool()
-            self._term = ctypes.c_bool()
-            self._early = ctypes.c_bool()
-            self._last = ctypes.c_double()
-            self._step3_refs = (
-                ctypes.byref(self._ev),
-                ctypes.byref(self._term),
-                ctypes.byref(self._early),
-                ctypes.byref(self._last),
-            )
+        if fn is not None:
+            self._fast = Exchange(
+                fn, _address(s.component), self._api.functions(s),
+                vr_in=[x.value_reference for x in b.inputs], in_signal=[k for k, _, _ in self._in_plan],
+                in_factor=[f for _, f, _ in self._in_plan], in_offset=[o for _, _, o in self._in_plan],
+                vr_out=[x.value_reference for x in outputs],
+                out_factor=[self._effort_factor] + [f for _, _, f, _ in self._pressure_plan],
+                out_offset=[self._effort_offset] + [o for _, _, _, o in self._pressure_plan])
 
     def close(self) -> None:
         """Terminate and free the instance, remove the extracted files. Idempotent."""
@@ -241,7 +217,7 @@ class FmuCoupling:
             status = exc.status
         self._release(status=_FATAL if status == _FATAL else 0, terminated=True)
         if status > _OK_OR_WARNING:
-            raise self._error(f"terminate returned {_label(status)}")
+            raise self._error(f"terminate returned {status_label(status)}")
 
     def __enter__(self) -> FmuCoupling:
         return self
@@ -289,7 +265,7 @@ class FmuCoupling:
     @property
     def log_messages(self) -> tuple[str, ...]:
         """What the FMU has logged so far (bounded, most recent last)."""
-        return tuple(self._messages)
+        return tuple(text for _, text in self._messages)
 
     @property
     def closed(self) -> bool:
@@ -304,7 +280,7 @@ class FmuCoupling:
         rate: float | None = None,
         valve: float | None = None,
     ) -> CouplingOutput:
-        """Advance from `t` to `t + dt` with the actuator state at `t` (SI).
+        """Advance from `t` to `t + dt` with the actuator state the caller passes (SI).
 
         Signals the mapping does not use are ignored, so a backend can always
         pass all three; a mapped one left out is a ValueError.
@@ -338,7 +314,7 @@ class FmuCoupling:
                 fast.write(fast.io, 0, t, dt, *(_number_or_nan(v) for v in (position, rate, valve)))
             code = fast.call(fast.plan)
             if code:
-                self._exchange_failed(code, t, (position, rate, valve))
+                self._exchange_failed(code, t, dt, (position, rate, valve))
             self._time_s = t + dt
             out = fast.read(fast.io, OUTPUTS_OFFSET)
             self.effort = out[0]
@@ -347,38 +323,21 @@ class FmuCoupling:
         signals = (position, rate, valve)
         buf = self._val_in
         i = 0
-        for k, factor in self._in_plan:
+        for k, factor, offset in self._in_plan:
             v = signals[k]
             try:
-                x = v * factor
+                x = v * factor + offset
             except TypeError:
                 x = math.nan
             if x - x != 0.0:  # NaN or infinite (or None): the FMU must never see it
                 self._bad_input(k, v, t)
             buf[i] = x
             i += 1
-        comp = self._component
-        if self._fmi2:
-            if i:
-                st = self._c_set(comp, self._vr_in, i, buf)
-                if st > _OK_OR_WARNING:
-                    self._fail("fmi2SetReal (inputs)", st, t)
-            st = self._c_step(comp, t, dt, 1)
-            if st > _OK_OR_WARNING:
-                self._fail("fmi2DoStep", st, t)
-        else:
-            if i:
-                st = self._c_set(comp, self._vr_in, i, buf, i)
-                if st > _OK_OR_WARNING:
-                    self._fail("fmi3SetFloat64 (inputs)", st, t)
-            st = self._c_step(comp, t, dt, True, *self._step3_refs)
-            if st > _OK_OR_WARNING:
-                self._fail("fmi3DoStep", st, t)
-            if self._term.value:
-                # The FMU is fine but will not go on: terminate and free it.
-                self._abort(f"fmi3DoStep at t={t!r} s: the FMU requested termination", _DISCARD)
+        code = self._plain(t, dt)
+        if code:
+            self._exchange_failed(code, t, dt, signals)
         self._time_s = t + dt
-        self._read_raw(t + dt)
+        self._scale_outputs(t + dt)
         return self.effort
 
     def _check_dt(self, dt: float) -> None:
@@ -396,52 +355,54 @@ class FmuCoupling:
             f"is {v!r} at t={t!r} s; it must be a finite number"
         )
 
-    def _exchange_failed(self, code: int, t: float, signals: tuple):
+    def _exchange_failed(self, code: int, t: float, dt: float, signals: tuple):
+        """Raise for a code of the exchange (exchange.c's, which the plain path returns too)."""
         stage, detail = divmod(code, 16)
         if stage == STAGE_NON_FINITE_INPUT:
             self._bad_input(detail, signals[detail], t)  # nothing reached the FMU
         if stage == STAGE_NON_FINITE_OUTPUT:
-            self._non_finite_outputs(self._fast.values_out, t + self.step_size_s)
-        what = {STAGE_SET: "fmi2SetReal (inputs)", STAGE_STEP: "fmi2DoStep", STAGE_GET: "getting outputs"}
-        self._fail(what.get(stage, "the exchange"), detail, t)
+            out = self._fast.values_out if self._fast is not None else self._val_out
+            self._non_finite_outputs(out, t + dt)
+        if stage == STAGE_TERMINATE:
+            # The FMU is fine but will not go on: terminate and free it.
+            self._abort(f"fmi3DoStep at t={t!r} s: the FMU requested termination", _DISCARD)
+        self._fail(self._stage_names.get(stage, "the exchange"), detail, t)
 
     def _non_finite_outputs(self, out, t: float):
         values = {self.bound.effort.map.variable: out[0]}
         values.update({b.map.variable: out[i + 1] for i, b in enumerate(self.bound.pressures)})
         self._abort(f"non-finite output at t={t!r} s: {values}", _DISCARD)
 
-    def _read_raw(self, t: float) -> None:
+    def _scale_outputs(self, t: float) -> None:
+        """Check the FMU's outputs in `_val_out` and scale them to SI."""
         out = self._val_out
-        if self._fmi2:
-            st = self._c_get(self._component, self._vr_out, self._n_out, out)
-        else:
-            st = self._c_get(self._component, self._vr_out, self._n_out, out, self._n_out)
-        if st > _OK_OR_WARNING:
-            self._fail("getting outputs", st, t)
         total = 0.0
         for i in range(self._n_out):
             total += out[i]
         if total - total != 0.0:  # some output is NaN or infinite
             self._non_finite_outputs(out, t)
-        self.effort = out[0] * self._effort_factor
-        self.pressure_values = tuple(out[i] * f for _, i, f in self._pressure_plan)
+        self.effort = out[0] * self._effort_factor + self._effort_offset
+        self.pressure_values = tuple(out[i] * f + o for _, i, f, o in self._pressure_plan)
 
     @property
     def pressure_columns(self) -> tuple[str, ...]:
         """Log columns of ``pressure_values``, in order."""
-        return tuple(column for column, _, _ in self._pressure_plan)
+        return tuple(column for column, _, _, _ in self._pressure_plan)
 
     def pressures(self) -> dict[str, float]:
         """The pressures (Pa, keyed by log column) at the last communication point."""
         return dict(zip(self.pressure_columns, self.pressure_values))
 
     def _read_outputs(self, t: float) -> CouplingOutput:
-        self._read_raw(t)
+        st = self._api.get_outputs(self._slave, self._vr_out, self._n_out, self._val_out)
+        if st > _OK_OR_WARNING:
+            self._fail("getting outputs", st, t)
+        self._scale_outputs(t)
         return CouplingOutput(t, self.effort, self.pressures())
 
     def _fail(self, what: str, status: int, t: float):
         """An FMI call returned `status` (> Warning): free what FMI allows, raise."""
-        self._abort(f"{what} returned {_label(status)} at t={t!r} s", status)
+        self._abort(f"{what} returned {status_label(status)} at t={t!r} s", status)
 
     def _abort(self, message: str, release_status: int):
         error = self._error(message)
@@ -449,15 +410,14 @@ class FmuCoupling:
         raise error
 
     def _error(self, message: str) -> FmuError:
-        return FmuError(message, fmu_path=self.fmu_path, log_messages=tuple(self._messages))
+        return FmuError(message, fmu_path=self.fmu_path, log_messages=self.log_messages,
+                        log_statuses=tuple(status for status, _ in self._messages))
 
-    # -- logger callbacks (called from C) -------------------------------------
+    # -- logger callback (called from C, for FMI 2.0 and 3.0 alike) ------------
 
-    def _log_fmi2(self, env, instance_name, status, category, message) -> None:
-        self._messages.append(f"[{_label(status)}] {_text(category)}: {_text(message)}")
-
-    def _log_fmi3(self, env, status, category, message) -> None:
-        self._messages.append(f"[{_label(status)}] {_text(category)}: {_text(message)}")
+    def _log(self, status, category, message) -> None:
+        status = int(status)
+        self._messages.append((status, f"[{status_label(status)}] {_text(category)}: {_text(message)}"))
 
 
 def _number_or_nan(v) -> float:
@@ -474,82 +434,9 @@ def _address(handle) -> int:
     return value
 
 
-def _label(status: int) -> str:
-    return _STATUS[status] if 0 <= status < len(_STATUS) else f"illegal status {status}"
-
-
 def _text(raw: Any) -> str:
     if raw is None:
         return ""
     if isinstance(raw, bytes):
         return raw.decode("utf-8", errors="replace")
     return str(raw)
-
-
-def _resolve_fmu_path(mapping: FmuMapping, cache_dir: str | Path | None) -> Path:
-    if mapping.fmu_path is not None:
-        if not mapping.fmu_path.is_file():
-            raise FmuError(
-                f"no such FMU file (named by [fmu] path in {mapping.source})", fmu_path=mapping.fmu_path
-            )
-        return mapping.fmu_path
-    try:
-        from grabtwin.fmus.build import build_fmu
-    except ImportError as exc:
-        raise FmuError(
-            f"builtin FMU {mapping.builtin!r} (named in {mapping.source}) needs grabtwin.fmus.build: {exc}",
-            fmu_path=mapping.source,
-        ) from exc
-    return Path(build_fmu(mapping.builtin, cache_dir=cache_dir))
-
-
-def _read_model_description(path: Path, mapping: FmuMapping):
-    try:
-        is_zip = zipfile.is_zipfile(path)
-        names = zipfile.ZipFile(path).namelist() if is_zip else []
-    except (OSError, zipfile.BadZipFile) as exc:
-        raise FmuError(f"cannot open FMU archive: {exc}", fmu_path=path) from exc
-    if not is_zip:
-        raise FmuError("not an FMU: the file is not a zip archive", fmu_path=path)
-    if "modelDescription.xml" not in names:
-        raise FmuError("not an FMU: the archive has no modelDescription.xml", fmu_path=path)
-    try:
-        md = fmpy.read_model_description(str(path), validate=True)
-    except Exception as exc:
-        raise FmuError(f"invalid modelDescription.xml: {exc}", fmu_path=path) from exc
-    major = str(md.fmiVersion).split(".")[0]
-    if major not in ("2", "3"):
-        raise FmuError(f"FMI version {md.fmiVersion} is not supported (2.0 or 3.0 only)", fmu_path=path)
-    if md.coSimulation is None:
-        kinds = [k for k, v in (("model exchange", md.modelExchange),
-                                ("scheduled execution", getattr(md, "scheduledExecution", None))) if v]
-        raise FmuError(
-            f"the FMU offers no co-simulation interface (only {', '.join(kinds) or 'nothing'}); "
-            "the bridge couples co-simulation FMUs only",
-            fmu_path=path,
-        )
-    return md
-
-
-def _check_binary(path: Path, bound: BoundMapping) -> None:
-    platform = fmpy.platform if bound.fmi_major == "2" else fmpy.platform_tuple
-    binary = f"binaries/{platform}/{bound.model_identifier}{fmpy.sharedLibraryExtension}"
-    with zipfile.ZipFile(path) as zf:
-        names = zf.namelist()
-    if binary not in names:
-        found = sorted({n.split("/")[1] for n in names if n.startswith("binaries/") and n.count("/") >= 2})
-        raise FmuError(
-            f"no binary for this platform ({binary}); the FMU has: {', '.join(found) or 'no binaries'}",
-            fmu_path=path,
-        )
-
-
-def _set_parameter(slave, major: str, type_name: str, vr: int, value: float) -> None:
-    if major == "2":
-        if type_name == "Real":
-            slave.setReal([vr], [value])
-        else:  # Integer, Enumeration
-            slave.setInteger([vr], [value])
-        return
-    setter = "setInt64" if type_name == "Enumeration" else f"set{type_name}"
-    getattr(slave, setter)([vr], [value])

@@ -1,9 +1,13 @@
-"""The single-call FMI 2.0 exchange (exchange.c), built by gcc into the
-cache on first use, keyed by its source, the compiler and the flags.
+"""The single-call exchange (exchange.c) for FMI 2.0 and FMI 3.0
+co-simulation FMUs, built by gcc into the cache on first use.
 
-Optional by design: where no compiler is found or the build fails, the
-bridge keeps its three ctypes calls per step (the same results, slower) —
-a supplier's FMU must never need a compiler to be coupled.
+Optional by design: where it cannot be built, the bridge keeps its three
+ctypes calls per step (the same results, slower) — a supplier's FMU must
+never need a compiler to be coupled. The library is cached as
+``<cache>/bridge/exchange-<source key>-<compiler key>.so``: the source key
+hashes exchange.c and the flags, the compiler key gcc's ``--version``. On a
+machine without gcc the library built for this source by any compiler is
+used, so a built cache needs no compiler.
 """
 
 from __future__ import annotations
@@ -20,10 +24,12 @@ from functools import cache
 from pathlib import Path
 
 _SOURCE = Path(__file__).with_name("exchange.c")
-_FLAGS = ("-O2", "-shared", "-fPIC", "-std=c99", "-Wall", "-Wextra", "-Werror")
+# -ffp-contract=off: no fused multiply-add, so the scaling rounds exactly as
+# the plain Python path's does (bit-identical results either way).
+_FLAGS = ("-O2", "-ffp-contract=off", "-shared", "-fPIC", "-std=c99", "-Wall", "-Wextra", "-Werror")
 
-# Codes of grabtwin_fmi2_exchange: 16 * stage + detail (see exchange.c).
-STAGE_SET, STAGE_STEP, STAGE_GET, STAGE_NON_FINITE_OUTPUT, STAGE_NON_FINITE_INPUT = 1, 2, 3, 4, 5
+# Codes of the exchange: 16 * stage + detail (see exchange.c).
+STAGE_SET, STAGE_STEP, STAGE_GET, STAGE_NON_FINITE_OUTPUT, STAGE_NON_FINITE_INPUT, STAGE_TERMINATE = 1, 2, 3, 4, 5, 6
 # io block: t, dt, the three input signals, then the outputs.
 _IO_OUTPUTS = 5
 OUTPUTS_OFFSET = _IO_OUTPUTS * struct.calcsize("d")  # bytes
@@ -32,23 +38,25 @@ OUTPUTS_OFFSET = _IO_OUTPUTS * struct.calcsize("d")  # bytes
 class _Plan(ctypes.Structure):
     _fields_ = [
         ("component", ctypes.c_void_p),
-        ("set_real", ctypes.c_void_p),
+        ("set_values", ctypes.c_void_p),
         ("do_step", ctypes.c_void_p),
-        ("get_real", ctypes.c_void_p),
+        ("get_values", ctypes.c_void_p),
         ("n_in", ctypes.c_size_t),
         ("n_out", ctypes.c_size_t),
-        ("vr_in", ctypes.POINTER(ctypes.c_uint)),
-        ("vr_out", ctypes.POINTER(ctypes.c_uint)),
-        ("in_signal", ctypes.POINTER(ctypes.c_uint)),
+        ("vr_in", ctypes.POINTER(ctypes.c_uint32)),
+        ("vr_out", ctypes.POINTER(ctypes.c_uint32)),
+        ("in_signal", ctypes.POINTER(ctypes.c_uint32)),
         ("in_factor", ctypes.POINTER(ctypes.c_double)),
+        ("in_offset", ctypes.POINTER(ctypes.c_double)),
         ("out_factor", ctypes.POINTER(ctypes.c_double)),
+        ("out_offset", ctypes.POINTER(ctypes.c_double)),
         ("values_in", ctypes.POINTER(ctypes.c_double)),
         ("values_out", ctypes.POINTER(ctypes.c_double)),
         ("io", ctypes.POINTER(ctypes.c_double)),
     ]
 
 
-class Fmi2Exchange:
+class Exchange:
     """One FMU instance's exchange plan: everything but the step's time and
     signals, fixed once. Per step: ``write(io, 0, t, dt, position, rate,
     valve)``, then ``call(plan)`` (0 or a code of exchange.c), then
@@ -57,18 +65,20 @@ class Fmi2Exchange:
     __slots__ = ("_keep", "call", "io", "plan", "read", "values_out", "write")
 
     def __init__(self, fn, component: int, functions: Sequence, vr_in: Sequence[int], in_signal: Sequence[int],
-                 in_factor: Sequence[float], vr_out: Sequence[int], out_factor: Sequence[float]):
+                 in_factor: Sequence[float], in_offset: Sequence[float], vr_out: Sequence[int],
+                 out_factor: Sequence[float], out_offset: Sequence[float]):
         n_in, n_out = len(vr_in), len(vr_out)
-        uint, real = ctypes.c_uint, ctypes.c_double
+        uint, real = ctypes.c_uint32, ctypes.c_double
         arrays = (
             (uint * n_in)(*vr_in), (uint * n_out)(*vr_out), (uint * n_in)(*in_signal),
-            (real * n_in)(*in_factor), (real * n_out)(*out_factor), (real * n_in)(), (real * n_out)(),
-            (real * (_IO_OUTPUTS + n_out))(),
+            (real * n_in)(*in_factor), (real * n_in)(*in_offset),
+            (real * n_out)(*out_factor), (real * n_out)(*out_offset),
+            (real * n_in)(), (real * n_out)(), (real * (_IO_OUTPUTS + n_out))(),
         )
-        self.values_out = arrays[6]
-        self.io = arrays[7]
-        set_real, do_step, get_real = (ctypes.cast(f, ctypes.c_void_p) for f in functions)
-        plan = _Plan(component, set_real, do_step, get_real, n_in, n_out,
+        self.values_out = arrays[8]
+        self.io = arrays[9]
+        set_values, do_step, get_values = (ctypes.cast(f, ctypes.c_void_p) for f in functions)
+        plan = _Plan(component, set_values, do_step, get_values, n_in, n_out,
                      *(ctypes.cast(a, ctypes.POINTER(a._type_)) for a in arrays))
         self._keep = (plan, arrays)  # the plan points into the arrays
         self.plan = ctypes.byref(plan)
@@ -77,39 +87,84 @@ class Fmi2Exchange:
         self.read = struct.Struct(f"{n_out}d").unpack_from
 
 
+Fmi2Exchange = Exchange  # the name of the FMI 2.0-only original
+
+
 def _cache_dir() -> Path:
     from grabtwin.fmus.build import default_cache_dir
 
     return default_cache_dir() / "bridge"
 
 
-@cache
-def fmi2_exchange():
-    """The compiled exchange function, or None if it cannot be built here."""
+def _source_key() -> str:
+    return hashlib.sha256(_SOURCE.read_bytes() + " ".join(_FLAGS).encode()).hexdigest()[:16]
+
+
+def _build(directory: Path, source_key: str) -> Path | None:
+    """The library for this source: built by gcc, or (without a working gcc)
+    the one in the cache built for this source by any compiler."""
+    from grabtwin.fmus.build import find_cached
+
     gcc = shutil.which("gcc")
-    if gcc is None:
-        return None
+    version = None
+    if gcc is not None:
+        try:
+            version = subprocess.run([gcc, "--version"], capture_output=True, text=True, check=True).stdout
+        except (OSError, subprocess.CalledProcessError):
+            version = None
+    if version is None:
+        return find_cached(directory, f"exchange-{source_key}-", ".so")
+    target = directory / f"exchange-{source_key}-{hashlib.sha256(version.encode()).hexdigest()[:12]}.so"
+    if not target.exists():
+        directory.mkdir(parents=True, exist_ok=True)
+        # Build beside the target and rename: an interrupted build never
+        # leaves a half-written library under the final name.
+        fd, tmp = tempfile.mkstemp(prefix=".exchange-", suffix=".so", dir=directory)
+        os.close(fd)
+        try:
+            subprocess.run([gcc, *_FLAGS, str(_SOURCE), "-o", tmp], capture_output=True, check=True)
+            os.replace(tmp, target)
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+    return target
+
+
+@cache
+def _library():
     try:
-        version = subprocess.run([gcc, "--version"], capture_output=True, text=True, check=True).stdout
-        key = hashlib.sha256(_SOURCE.read_bytes() + version.encode() + " ".join(_FLAGS).encode()).hexdigest()[:20]
-        target = _cache_dir() / f"exchange-{key}.so"
-        if not target.exists():
-            target.parent.mkdir(parents=True, exist_ok=True)
-            # Build beside the target and rename: an interrupted build never
-            # leaves a half-written library under the final name.
-            fd, tmp = tempfile.mkstemp(suffix=".so", dir=target.parent)
-            os.close(fd)
-            try:
-                subprocess.run([gcc, *_FLAGS, str(_SOURCE), "-o", tmp], capture_output=True, check=True)
-                os.replace(tmp, target)
-            finally:
-                if os.path.exists(tmp):
-                    os.unlink(tmp)
-        fn = ctypes.CDLL(str(target)).grabtwin_fmi2_exchange
+        target = _build(_cache_dir().absolute(), _source_key())
+        return None if target is None else ctypes.CDLL(str(target))
     except (OSError, subprocess.CalledProcessError):
         return None
+
+
+def _function(name: str):
+    lib = _library()
+    if lib is None:
+        return None
+    fn = getattr(lib, name)
     # No argtypes: the one argument is always a byref() of a _Plan, which
     # ctypes passes as a pointer as it is; checking it against a declared
     # type would double the cost of the call (0.13 -> 0.3 us).
     fn.restype = ctypes.c_int
     return fn
+
+
+@cache
+def fmi2_exchange():
+    """The compiled FMI 2.0 exchange function, or None if it cannot be built here."""
+    return _function("grabtwin_fmi2_exchange")
+
+
+@cache
+def fmi3_exchange():
+    """The compiled FMI 3.0 exchange function, or None if it cannot be built here."""
+    return _function("grabtwin_fmi3_exchange")
+
+
+def clear_cache() -> None:
+    """Forget the loaded library (tests that change PATH or the cache directory)."""
+    _library.cache_clear()
+    fmi2_exchange.cache_clear()
+    fmi3_exchange.cache_clear()

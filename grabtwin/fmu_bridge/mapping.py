@@ -59,6 +59,13 @@ _TOP_LEVEL = ("fmu", "inputs", "outputs", "parameters")
 _SIGNAL_KEYS = ("variable", "unit", "sign")
 _PARAMETER_KEYS = ("key", "twin", "value", "unit", "scale")
 _DEG = lookup_unit("deg")
+# Which drive each machine-log pressure column belongs to, and the kind of
+# actuator coordinate that drive's FMU is coupled on (grabtwin.twin.drives:
+# the slew angle; the luff cylinders' stroke).
+PRESSURE_DRIVES: Mapping[str, str] = {
+    "p_slew_a": "slew", "p_slew_b": "slew", "p_luff_piston": "luff", "p_luff_rod": "luff",
+}
+DRIVE_JOINTS: Mapping[str, str] = {"slew": "rotational", "luff": "linear"}
 
 
 @dataclass(frozen=True)
@@ -136,9 +143,15 @@ def load_mapping(path: str | Path) -> FmuMapping:
     """Read and validate a mapping file; FmuMappingError names the file and the key."""
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        text = path.read_bytes().decode("utf-8")
     except OSError as exc:
         raise FmuMappingError(f"{path}: cannot read mapping file: {exc.strerror or exc}") from exc
+    except UnicodeDecodeError as exc:
+        line = path.read_bytes()[: exc.start].count(b"\n") + 1
+        raise FmuMappingError(
+            f"{path}: line {line}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at offset {exc.start}); "
+            "a mapping file is TOML, which is UTF-8"
+        ) from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -208,6 +221,24 @@ def parse_mapping(data: Mapping[str, Any], source: str = "<mapping>", base_dir: 
             )
         pressures.append(entry)
 
+    # The pressure columns say which drive the FMU is: its actuator must be
+    # of that drive's kind (a linear FMU on the slew ring is nonsense in SI).
+    drives = {PRESSURE_DRIVES[p.signal] for p in pressures if p.signal in PRESSURE_DRIVES}
+    if len(drives) > 1:
+        raise fail("[outputs.pressures]", "maps pressures of both the slew and the luff drive; "
+                                          "one FMU drives one actuator")
+    if drives:
+        (drive,) = drives
+        kind = DRIVE_JOINTS[drive]
+        if kind != joint:
+            columns = ", ".join(p.signal for p in pressures)
+            raise fail(
+                "[outputs] effort",
+                f"unit {effort.unit.symbol!r} is a {effort.unit.quantity} ({joint} actuator) but the pressures "
+                f"({columns}) are the {drive} drive's, a {kind} actuator: its effort is a "
+                f"{JOINT_QUANTITIES[kind]['effort']}, its position a {JOINT_QUANTITIES[kind]['position']}",
+            )
+
     parameters_table = data.get("parameters", {})
     if not isinstance(parameters_table, dict):
         raise fail("[parameters]", "must be a table")
@@ -254,9 +285,13 @@ def _parse_fmu(table: Mapping[str, Any], fail, base_dir: Path | None) -> tuple[P
     if ("path" in table) == ("builtin" in table):
         raise fail("[fmu]", "give exactly one of 'path' (an FMU file) or 'builtin' (one of ours)")
     if "builtin" in table:
+        from grabtwin.fmus.build import FMU_NAMES
+
         name = table["builtin"]
         if not isinstance(name, str) or not name:
             raise fail("[fmu] builtin", "must be a non-empty string")
+        if name not in FMU_NAMES:
+            raise fail("[fmu] builtin", f"no builtin FMU {name!r}; grabtwin's own are: {', '.join(FMU_NAMES)}")
         return None, name
     raw = table["path"]
     if not isinstance(raw, str) or not raw:

@@ -1,13 +1,17 @@
 """Builds the grabtwin drive FMUs from their C sources into an explicit cache.
 
 An FMU is compiled with gcc on first use and stored as
-``<cache_dir>/fmus/<name>-<key>.fmu``. The key is a hash of everything the
-binary is built from (model sources, shared headers, modelDescription.xml,
-the FMI headers fmpy ships, the compiler's version and the flags), so a cached
-FMU is reused exactly when a rebuild would produce the same thing, and a
-changed source can never be served a stale binary. The archive is written to
-a temporary file and renamed into place, so an interrupted build leaves no
-corrupt FMU under a cache name.
+``<cache_dir>/fmus/<name>-<source key>-<compiler key>.fmu``. The source key
+is a hash of everything the binary is built from but the compiler (model
+sources, shared headers, modelDescription.xml, the FMI headers fmpy ships,
+the flags, the platform); the compiler key a hash of the compiler's
+``--version``. With a compiler, a cached FMU is reused exactly when a
+rebuild would produce the same thing, and a changed source can never be
+served a stale binary. Without one (a machine that only runs the twin), the
+cache entry built for these sources by whichever compiler is used as it is:
+no compiler is needed once the cache is built. The archive is written to a
+temporary file and renamed into place, so a file under a cache name is
+always complete, and an interrupted build leaves no corrupt FMU behind.
 """
 
 from __future__ import annotations
@@ -149,7 +153,31 @@ def compiler_version(compiler: str = COMPILER) -> str:
 
 
 def fmu_key(name: str, source_root: Path | None = None) -> str:
-    """Cache key of FMU `name`: a hash of what its build is made from."""
+    """Cache key of FMU `name` with this compiler: ``<source key>-<compiler key>``
+    (FmuBuildError if the compiler is missing)."""
+    return f"{source_key(name, source_root)}-{compiler_key()}"
+
+
+def compiler_key(compiler: str = COMPILER) -> str:
+    """A hash of the compiler's identity (FmuBuildError if it is missing)."""
+    return hashlib.sha256(compiler_version(compiler).encode()).hexdigest()[:12]
+
+
+def find_cached(directory: Path, prefix: str, suffix: str) -> Path | None:
+    """The most recent cache entry ``<prefix>*<suffix>`` in `directory`, or None.
+
+    Entries are renamed into place once written, so any file under such a
+    name is complete (temporary files start with a dot)."""
+    try:
+        candidates = [p for p in Path(directory).glob(f"{prefix}*{suffix}") if p.is_file()]
+        return max(candidates, key=lambda p: p.stat().st_mtime_ns, default=None)
+    except OSError:
+        return None
+
+
+def source_key(name: str, source_root: Path | None = None) -> str:
+    """The part of FMU `name`'s cache key that needs no compiler: a hash of
+    its sources, headers, modelDescription, FMI headers, flags and platform."""
     src = fmu_sources(name, source_root)
     header_dir = fmi2_header_dir()
     digest = hashlib.sha256()
@@ -162,7 +190,6 @@ def fmu_key(name: str, source_root: Path | None = None) -> str:
     add("layout", _ARCHIVE_LAYOUT_VERSION.encode())
     add("name", name.encode())
     add("platform", _platform_tag().encode())
-    add("compiler", compiler_version().encode())
     add("flags", " ".join(CFLAGS + LIBS).encode())
     add(src.model_source.name, src.model_source.read_bytes())
     add("modelDescription.xml", src.model_description.read_bytes())
@@ -229,11 +256,23 @@ def build_fmu(name: str, cache_dir: Path | None = None, *, source_root: Path | N
 
     `source_root` replaces this package's source tree (for tests and for
     building a modified model)."""
-    cache = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+    cache = (Path(cache_dir) if cache_dir is not None else default_cache_dir()).absolute()
     src = fmu_sources(name, source_root)
     platform = _platform_tag()
-    key = fmu_key(name, source_root)
-    target = cache / "fmus" / f"{name}-{key}.fmu"
+    sources = source_key(name, source_root)
+    try:
+        compiler = compiler_key()
+    except FmuBuildError as exc:
+        # No (working) compiler: a complete build of these very sources, by
+        # whichever compiler, is what a rebuild would give; use it.
+        cached = find_cached(cache / "fmus", f"{name}-{sources}-", ".fmu")
+        if cached is not None:
+            return cached
+        raise FmuBuildError(
+            f"no build of FMU {name!r} for these sources in {cache / 'fmus'}, and none can be made: {exc}; "
+            "or set GRABTWIN_CACHE_DIR to a cache that holds one"
+        ) from None
+    target = cache / "fmus" / f"{name}-{sources}-{compiler}.fmu"
     if target.is_file():
         return target
 

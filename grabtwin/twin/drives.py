@@ -179,7 +179,7 @@ class SlewFmuDrive(_FmuDriveBase):
             flow_per_unit_m3_s=flow_per_unit_command(d.valve_rated_flow_m3_s, d.valve_rated_dp_pa,
                                                      d.supply_pressure_pa, d.tank_pressure_pa),
             bandwidth_rad_s=1.0 / d.valve_time_constant_s)
-        self._cpl = FmuCoupling(mapping, datasheet_values=flat_values(ds), step_size_s=dt,
+        self._cpl = FmuCoupling(mapping, datasheet_values=flat_values(ds), step_size_s=dt, joint="rotational",
                                 twin_values={"p_slew_a": p_a0, "p_slew_b": p_b0},
                                 start_time_s=t0, cache_dir=cache_dir)
         self._dt = dt
@@ -223,7 +223,7 @@ class LuffFmuDrive(_FmuDriveBase):
             flow_per_unit_m3_s=flow_per_unit_command(d.valve_rated_flow_m3_s, d.valve_rated_dp_pa,
                                                      d.supply_pressure_pa, d.tank_pressure_pa),
             bandwidth_rad_s=1.0 / d.valve_time_constant_s)
-        self._cpl = FmuCoupling(mapping, datasheet_values=flat_values(ds), step_size_s=dt,
+        self._cpl = FmuCoupling(mapping, datasheet_values=flat_values(ds), step_size_s=dt, joint="linear",
                                 twin_values={"luff_stroke_max_m": stroke_max,
                                              "p_luff_piston": p_piston0, "p_luff_rod": p_rod0},
                                 start_time_s=t0, cache_dir=cache_dir)

@@ -1,6 +1,7 @@
 /*
  * Shared scaffolding of the grabtwin FMI 2.0 Co-Simulation FMUs: variable
- * tables, parameter rules and logging.
+ * tables, parameter rules, logging, and every macro the FMUs use (defined
+ * here once, as the Modelica Reference FMUs keep theirs in one place).
  *
  * Each FMU is one translation unit: the model source includes this header
  * first, defines its model_t, variable tables and model_* functions, and
@@ -18,6 +19,58 @@
 #include <string.h>
 
 #include "fmi2Functions.h"
+
+#ifndef M_PI
+#define M_PI 3.14159265358979323846
+#endif
+
+/* A parameter an entry point must take but does not use. */
+#define FMU_UNUSED(x) (void)(x)
+
+/* Number of entries of a variable table. */
+#define FMU_COUNT(table) (sizeof(table) / sizeof((table)[0]))
+
+/* A bit mask of one fmu_mode_t, for fmu_require_mode. */
+#define FMU_MASK(mode) (1u << (mode))
+
+/* Entries of a model's variable tables (value reference, the model_t field
+ * that holds it, named as in modelDescription.xml). Expanded in the model
+ * source, after its model_t. */
+#define REAL_PARAM(vr, field, rule) {vr, #field, CAUSALITY_PARAMETER, rule, offsetof(model_t, field)}
+#define REAL_INPUT(vr, field) {vr, #field, CAUSALITY_INPUT, RULE_NONE, offsetof(model_t, field)}
+#define REAL_OUTPUT(vr, field) {vr, #field, CAUSALITY_OUTPUT, RULE_NONE, offsetof(model_t, field)}
+#define INTEGER_PARAM(vr, field, rule) {vr, #field, CAUSALITY_PARAMETER, rule, offsetof(model_t, field)}
+
+/* The body of every optional FMI function the FMU does not support (its
+ * capability flag says false): log the function by name, return fmi2Error.
+ * The stubs differ only in their signatures, which FMI fixes. */
+#define FMU_NOT_SUPPORTED(function)                                                 \
+    do {                                                                            \
+        fmu_instance_t *inst_ = (fmu_instance_t *)c;                                \
+        if (inst_ != NULL) {                                                        \
+            fmu_log_error(&inst_->log, "%s is not supported by this FMU", function); \
+        }                                                                           \
+        return fmi2Error;                                                           \
+    } while (0)
+
+/* A getter or setter of a variable type the FMU has none of: fine for no
+ * value references, an error (logged by name) for any. */
+#define FMU_NO_VARIABLES(function, value_type, type_name)                                      \
+    FMI2_Export fmi2Status function(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, \
+                                    value_type value[])                                        \
+    {                                                                                          \
+        fmu_instance_t *inst = (fmu_instance_t *)c;                                            \
+        FMU_UNUSED(vr);                                                                        \
+        FMU_UNUSED(value);                                                                     \
+        if (inst == NULL) {                                                                    \
+            return fmi2Error;                                                                  \
+        }                                                                                      \
+        if (nvr > 0) {                                                                         \
+            fmu_log_error(&inst->log, #function ": this FMU has no " type_name " variables");  \
+            return fmi2Error;                                                                  \
+        }                                                                                      \
+        return fmi2OK;                                                                         \
+    }
 
 /* What a parameter must satisfy before the FMU leaves initialization mode.
  * Cross-parameter relations (rod < piston, start pressure within

@@ -59,8 +59,6 @@ static fmi2Status fmu_require_mode(const fmu_instance_t *inst, unsigned allowed,
     return fmi2Error;
 }
 
-#define MASK(mode) (1u << (mode))
-
 static const fmu_var_t *fmu_find_var(const fmu_var_t *table, size_t n, fmi2ValueReference vr)
 {
     size_t i;
@@ -123,8 +121,8 @@ FMI2_Export fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingO
                                            const fmi2String categories[])
 {
     fmu_instance_t *inst = (fmu_instance_t *)c;
-    (void)nCategories;
-    (void)categories;
+    FMU_UNUSED(nCategories);
+    FMU_UNUSED(categories);
     if (inst == NULL) {
         return fmi2Error;
     }
@@ -149,8 +147,8 @@ FMI2_Export fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuT
     fmu_log_t log;
     fmu_instance_t *inst;
     size_t name_len;
-    (void)fmuResourceLocation;
-    (void)visible;
+    FMU_UNUSED(fmuResourceLocation);
+    FMU_UNUSED(visible);
 
     if (functions == NULL) {
         return NULL;
@@ -215,14 +213,14 @@ FMI2_Export fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranc
     fmu_instance_t *inst = (fmu_instance_t *)c;
     /* The internal sub-step is fixed by the stiffness analysis in
      * hydraulics.h, so a tolerance has nothing to act on. */
-    (void)toleranceDefined;
-    (void)tolerance;
-    (void)stopTimeDefined;
-    (void)stopTime;
+    FMU_UNUSED(toleranceDefined);
+    FMU_UNUSED(tolerance);
+    FMU_UNUSED(stopTimeDefined);
+    FMU_UNUSED(stopTime);
     if (inst == NULL) {
         return fmi2Error;
     }
-    if (fmu_require_mode(inst, MASK(MODE_INSTANTIATED), "fmi2SetupExperiment") != fmi2OK) {
+    if (fmu_require_mode(inst, FMU_MASK(MODE_INSTANTIATED), "fmi2SetupExperiment") != fmi2OK) {
         return fmi2Error;
     }
     if (!fmu_is_finite(startTime)) {
@@ -239,7 +237,7 @@ FMI2_Export fmi2Status fmi2EnterInitializationMode(fmi2Component c)
     if (inst == NULL) {
         return fmi2Error;
     }
-    if (fmu_require_mode(inst, MASK(MODE_INSTANTIATED), "fmi2EnterInitializationMode") != fmi2OK) {
+    if (fmu_require_mode(inst, FMU_MASK(MODE_INSTANTIATED), "fmi2EnterInitializationMode") != fmi2OK) {
         return fmi2Error;
     }
     inst->mode = MODE_INITIALIZATION;
@@ -277,7 +275,7 @@ FMI2_Export fmi2Status fmi2ExitInitializationMode(fmi2Component c)
     if (inst == NULL) {
         return fmi2Error;
     }
-    if (fmu_require_mode(inst, MASK(MODE_INITIALIZATION), "fmi2ExitInitializationMode") != fmi2OK) {
+    if (fmu_require_mode(inst, FMU_MASK(MODE_INITIALIZATION), "fmi2ExitInitializationMode") != fmi2OK) {
         return fmi2Error;
     }
     if (fmu_validate_parameters(inst) != 0) {
@@ -295,7 +293,7 @@ FMI2_Export fmi2Status fmi2Terminate(fmi2Component c)
     if (inst == NULL) {
         return fmi2Error;
     }
-    if (fmu_require_mode(inst, MASK(MODE_STEP) | MASK(MODE_ERROR), "fmi2Terminate") != fmi2OK) {
+    if (fmu_require_mode(inst, FMU_MASK(MODE_STEP) | FMU_MASK(MODE_ERROR), "fmi2Terminate") != fmi2OK) {
         return fmi2Error;
     }
     inst->mode = MODE_TERMINATED;
@@ -352,37 +350,9 @@ FMI2_Export fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference 
     return fmi2OK;
 }
 
-FMI2_Export fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                                      fmi2Boolean value[])
-{
-    fmu_instance_t *inst = (fmu_instance_t *)c;
-    (void)vr;
-    (void)value;
-    if (inst == NULL) {
-        return fmi2Error;
-    }
-    if (nvr > 0) {
-        fmu_log_error(&inst->log, "fmi2GetBoolean: this FMU has no Boolean variables");
-        return fmi2Error;
-    }
-    return fmi2OK;
-}
+FMU_NO_VARIABLES(fmi2GetBoolean, fmi2Boolean, "Boolean")
 
-FMI2_Export fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                                     fmi2String value[])
-{
-    fmu_instance_t *inst = (fmu_instance_t *)c;
-    (void)vr;
-    (void)value;
-    if (inst == NULL) {
-        return fmi2Error;
-    }
-    if (nvr > 0) {
-        fmu_log_error(&inst->log, "fmi2GetString: this FMU has no String variables");
-        return fmi2Error;
-    }
-    return fmi2OK;
-}
+FMU_NO_VARIABLES(fmi2GetString, fmi2String, "String")
 
 FMI2_Export fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                                    const fmi2Real value[])
@@ -434,90 +404,53 @@ FMI2_Export fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference 
     return fmi2OK;
 }
 
-FMI2_Export fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                                      const fmi2Boolean value[])
-{
-    fmu_instance_t *inst = (fmu_instance_t *)c;
-    (void)vr;
-    (void)value;
-    if (inst == NULL) {
-        return fmi2Error;
-    }
-    if (nvr > 0) {
-        fmu_log_error(&inst->log, "fmi2SetBoolean: this FMU has no Boolean variables");
-        return fmi2Error;
-    }
-    return fmi2OK;
-}
+FMU_NO_VARIABLES(fmi2SetBoolean, const fmi2Boolean, "Boolean")
 
-FMI2_Export fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                                     const fmi2String value[])
-{
-    fmu_instance_t *inst = (fmu_instance_t *)c;
-    (void)vr;
-    (void)value;
-    if (inst == NULL) {
-        return fmi2Error;
-    }
-    if (nvr > 0) {
-        fmu_log_error(&inst->log, "fmi2SetString: this FMU has no String variables");
-        return fmi2Error;
-    }
-    return fmi2OK;
-}
+FMU_NO_VARIABLES(fmi2SetString, const fmi2String, "String")
 
 /* ---- unsupported optional features (capability flags say false) -------- */
 
-static fmi2Status fmu_not_supported(fmi2Component c, const char *function)
-{
-    fmu_instance_t *inst = (fmu_instance_t *)c;
-    if (inst != NULL) {
-        fmu_log_error(&inst->log, "%s is not supported by this FMU", function);
-    }
-    return fmi2Error;
-}
-
 FMI2_Export fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
 {
-    (void)FMUstate;
-    return fmu_not_supported(c, "fmi2GetFMUstate");
+    FMU_UNUSED(FMUstate);
+    FMU_NOT_SUPPORTED("fmi2GetFMUstate");
 }
 
 FMI2_Export fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate)
 {
-    (void)FMUstate;
-    return fmu_not_supported(c, "fmi2SetFMUstate");
+    FMU_UNUSED(FMUstate);
+    FMU_NOT_SUPPORTED("fmi2SetFMUstate");
 }
 
 FMI2_Export fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
 {
-    (void)FMUstate;
-    return fmu_not_supported(c, "fmi2FreeFMUstate");
+    FMU_UNUSED(FMUstate);
+    FMU_NOT_SUPPORTED("fmi2FreeFMUstate");
 }
 
 FMI2_Export fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, size_t *size)
 {
-    (void)FMUstate;
-    (void)size;
-    return fmu_not_supported(c, "fmi2SerializedFMUstateSize");
+    FMU_UNUSED(FMUstate);
+    FMU_UNUSED(size);
+    FMU_NOT_SUPPORTED("fmi2SerializedFMUstateSize");
 }
 
 FMI2_Export fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byte serializedState[],
                                              size_t size)
 {
-    (void)FMUstate;
-    (void)serializedState;
-    (void)size;
-    return fmu_not_supported(c, "fmi2SerializeFMUstate");
+    FMU_UNUSED(FMUstate);
+    FMU_UNUSED(serializedState);
+    FMU_UNUSED(size);
+    FMU_NOT_SUPPORTED("fmi2SerializeFMUstate");
 }
 
 FMI2_Export fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[], size_t size,
                                                fmi2FMUstate *FMUstate)
 {
-    (void)serializedState;
-    (void)size;
-    (void)FMUstate;
-    return fmu_not_supported(c, "fmi2DeSerializeFMUstate");
+    FMU_UNUSED(serializedState);
+    FMU_UNUSED(size);
+    FMU_UNUSED(FMUstate);
+    FMU_NOT_SUPPORTED("fmi2DeSerializeFMUstate");
 }
 
 FMI2_Export fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown_ref[],
@@ -525,33 +458,33 @@ FMI2_Export fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2V
                                                     size_t nKnown, const fmi2Real dvKnown[],
                                                     fmi2Real dvUnknown[])
 {
-    (void)vUnknown_ref;
-    (void)nUnknown;
-    (void)vKnown_ref;
-    (void)nKnown;
-    (void)dvKnown;
-    (void)dvUnknown;
-    return fmu_not_supported(c, "fmi2GetDirectionalDerivative");
+    FMU_UNUSED(vUnknown_ref);
+    FMU_UNUSED(nUnknown);
+    FMU_UNUSED(vKnown_ref);
+    FMU_UNUSED(nKnown);
+    FMU_UNUSED(dvKnown);
+    FMU_UNUSED(dvUnknown);
+    FMU_NOT_SUPPORTED("fmi2GetDirectionalDerivative");
 }
 
 FMI2_Export fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                                                    const fmi2Integer order[], const fmi2Real value[])
 {
-    (void)vr;
-    (void)nvr;
-    (void)order;
-    (void)value;
-    return fmu_not_supported(c, "fmi2SetRealInputDerivatives (canInterpolateInputs is false)");
+    FMU_UNUSED(vr);
+    FMU_UNUSED(nvr);
+    FMU_UNUSED(order);
+    FMU_UNUSED(value);
+    FMU_NOT_SUPPORTED("fmi2SetRealInputDerivatives (canInterpolateInputs is false)");
 }
 
 FMI2_Export fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                                                     const fmi2Integer order[], fmi2Real value[])
 {
-    (void)vr;
-    (void)nvr;
-    (void)order;
-    (void)value;
-    return fmu_not_supported(c, "fmi2GetRealOutputDerivatives (maxOutputDerivativeOrder is 0)");
+    FMU_UNUSED(vr);
+    FMU_UNUSED(nvr);
+    FMU_UNUSED(order);
+    FMU_UNUSED(value);
+    FMU_NOT_SUPPORTED("fmi2GetRealOutputDerivatives (maxOutputDerivativeOrder is 0)");
 }
 
 /* ---- stepping ------------------------------------------------------------ */
@@ -561,11 +494,11 @@ FMI2_Export fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunication
 {
     fmu_instance_t *inst = (fmu_instance_t *)c;
     double h = communicationStepSize;
-    (void)noSetFMUStatePriorToCurrentPoint;
+    FMU_UNUSED(noSetFMUStatePriorToCurrentPoint);
     if (inst == NULL) {
         return fmi2Error;
     }
-    if (fmu_require_mode(inst, MASK(MODE_STEP), "fmi2DoStep") != fmi2OK) {
+    if (fmu_require_mode(inst, FMU_MASK(MODE_STEP), "fmi2DoStep") != fmi2OK) {
         return fmi2Error;
     }
     if (!(fmu_is_finite(h) && h >= 0.0) || !fmu_is_finite(currentCommunicationPoint)) {
@@ -592,14 +525,14 @@ FMI2_Export fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunication
 
 FMI2_Export fmi2Status fmi2CancelStep(fmi2Component c)
 {
-    return fmu_not_supported(c, "fmi2CancelStep (canRunAsynchronuously is false)");
+    FMU_NOT_SUPPORTED("fmi2CancelStep (canRunAsynchronuously is false)");
 }
 
 FMI2_Export fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value)
 {
-    (void)s;
-    (void)value;
-    return fmu_not_supported(c, "fmi2GetStatus (steps never return fmi2Pending)");
+    FMU_UNUSED(s);
+    FMU_UNUSED(value);
+    FMU_NOT_SUPPORTED("fmi2GetStatus (steps never return fmi2Pending)");
 }
 
 FMI2_Export fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value)
@@ -612,14 +545,14 @@ FMI2_Export fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s
         *value = inst->time_s;
         return fmi2OK;
     }
-    return fmu_not_supported(c, "fmi2GetRealStatus for this status kind");
+    FMU_NOT_SUPPORTED("fmi2GetRealStatus for this status kind");
 }
 
 FMI2_Export fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value)
 {
-    (void)s;
-    (void)value;
-    return fmu_not_supported(c, "fmi2GetIntegerStatus");
+    FMU_UNUSED(s);
+    FMU_UNUSED(value);
+    FMU_NOT_SUPPORTED("fmi2GetIntegerStatus");
 }
 
 FMI2_Export fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value)
@@ -633,16 +566,14 @@ FMI2_Export fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKin
         *value = fmi2False;
         return fmi2OK;
     }
-    return fmu_not_supported(c, "fmi2GetBooleanStatus for this status kind");
+    FMU_NOT_SUPPORTED("fmi2GetBooleanStatus for this status kind");
 }
 
 FMI2_Export fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value)
 {
-    (void)s;
-    (void)value;
-    return fmu_not_supported(c, "fmi2GetStringStatus");
+    FMU_UNUSED(s);
+    FMU_UNUSED(value);
+    FMU_NOT_SUPPORTED("fmi2GetStringStatus");
 }
-
-#undef MASK
 
 #endif /* GRABTWIN_FMU_FMI2_CS_H */

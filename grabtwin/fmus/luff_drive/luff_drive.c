@@ -31,10 +31,6 @@
 
 #define MODEL_GUID "{99b89766-880b-4fa2-a1ab-953bdf9c9f0c}"
 
-#ifndef M_PI
-#define M_PI 3.14159265358979323846
-#endif
-
 /* A stroke input this far (fraction of stroke_max_m) beyond the end stops is
  * taken as rounding at the stop and clamped; farther out it is an error in
  * the master's geometry, reported instead of hidden. */
@@ -69,10 +65,6 @@ typedef struct {
     double force;
 } model_t;
 
-#define REAL_PARAM(vr, field, rule) {vr, #field, CAUSALITY_PARAMETER, rule, offsetof(model_t, field)}
-#define REAL_INPUT(vr, field) {vr, #field, CAUSALITY_INPUT, RULE_NONE, offsetof(model_t, field)}
-#define REAL_OUTPUT(vr, field) {vr, #field, CAUSALITY_OUTPUT, RULE_NONE, offsetof(model_t, field)}
-
 /* Value references as in modelDescription.xml. */
 static const fmu_var_t REAL_VARS[] = {
     REAL_PARAM(1, piston_diameter_m, RULE_POSITIVE),
@@ -96,12 +88,12 @@ static const fmu_var_t REAL_VARS[] = {
     REAL_OUTPUT(32, p_rod),
     REAL_OUTPUT(33, spool),
 };
-#define N_REAL_VARS (sizeof REAL_VARS / sizeof REAL_VARS[0])
+#define N_REAL_VARS FMU_COUNT(REAL_VARS)
 
 static const fmu_var_t INTEGER_VARS[] = {
-    {0, "cylinders", CAUSALITY_PARAMETER, RULE_AT_LEAST_ONE, offsetof(model_t, cylinders)},
+    INTEGER_PARAM(0, cylinders, RULE_AT_LEAST_ONE),
 };
-#define N_INTEGER_VARS (sizeof INTEGER_VARS / sizeof INTEGER_VARS[0])
+#define N_INTEGER_VARS FMU_COUNT(INTEGER_VARS)
 
 /* Start values of modelDescription.xml: the example machine of
  * spec/datasheet.md (stroke_max_m from its geometry, luff 50..80 deg),

@@ -31,10 +31,6 @@
 
 #define MODEL_GUID "{baa0ebc3-1328-4c60-8200-f899d1601888}"
 
-#ifndef M_PI
-#define M_PI 3.14159265358979323846
-#endif
-
 typedef struct {
     /* parameters: the [slew_drive] datasheet keys, verbatim */
     int motors;
@@ -63,10 +59,6 @@ typedef struct {
     double torque;
 } model_t;
 
-#define REAL_PARAM(vr, field, rule) {vr, #field, CAUSALITY_PARAMETER, rule, offsetof(model_t, field)}
-#define REAL_INPUT(vr, field) {vr, #field, CAUSALITY_INPUT, RULE_NONE, offsetof(model_t, field)}
-#define REAL_OUTPUT(vr, field) {vr, #field, CAUSALITY_OUTPUT, RULE_NONE, offsetof(model_t, field)}
-
 /* Value references as in modelDescription.xml. */
 static const fmu_var_t REAL_VARS[] = {
     REAL_PARAM(1, motor_displacement_m3, RULE_POSITIVE),
@@ -90,12 +82,12 @@ static const fmu_var_t REAL_VARS[] = {
     REAL_OUTPUT(32, p_b),
     REAL_OUTPUT(33, spool),
 };
-#define N_REAL_VARS (sizeof REAL_VARS / sizeof REAL_VARS[0])
+#define N_REAL_VARS FMU_COUNT(REAL_VARS)
 
 static const fmu_var_t INTEGER_VARS[] = {
-    {0, "motors", CAUSALITY_PARAMETER, RULE_AT_LEAST_ONE, offsetof(model_t, motors)},
+    INTEGER_PARAM(0, motors, RULE_AT_LEAST_ONE),
 };
-#define N_INTEGER_VARS (sizeof INTEGER_VARS / sizeof INTEGER_VARS[0])
+#define N_INTEGER_VARS FMU_COUNT(INTEGER_VARS)
 
 /* Start values of modelDescription.xml: the example machine of
  * spec/datasheet.md, lines at tank pressure. */
