@@ -18,7 +18,8 @@ from grabtwin.model.parameters import (
     static_luff_torque_nm,
 )
 from grabtwin.twin import kernel
-from grabtwin.twin.controller import Pid, pole_placement_gains
+from grabtwin.twin.controller import Pid
+from grabtwin.twin.drives import tracking_gains_for
 from grabtwin.twin.drives import TorqueDrive
 from grabtwin.twin.core import run_steps
 from grabtwin.twin.kernel import IdealLoop
@@ -32,9 +33,8 @@ def _setup(ds, backend, segments, length=15.0):
     twin = Twin(ds, length, backend=backend, timestep_s=DT, options=ModelOptions(segments=segments))
     twin.place(0.05, LUFF0, swing_rad=(0.02, -0.03))
     m = twin.model
-    slew = Pid(pole_placement_gains(slew_inertia_about_axis_kg_m2(m, LUFF0), 1.0), DT)
-    luff = Pid(pole_placement_gains(luff_inertia_about_pivot_kg_m2(m), 1.0), DT,
-               initial_effort=static_luff_torque_nm(m, LUFF0))
+    slew_gains, luff_gains = tracking_gains_for(ds, m, LUFF0, 1.0, "none")
+    slew, luff = Pid(slew_gains, DT), Pid(luff_gains, DT)
     return twin, slew, luff
 
 

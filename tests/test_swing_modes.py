@@ -7,7 +7,6 @@ direct linearisation, and the model pieces the frequencies rest on."""
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import math
 from pathlib import Path
@@ -20,7 +19,6 @@ from grabtwin.model.parameters import (
     ModelOptions,
     hanging_mass_kg,
     mechanical_model,
-    static_luff_torque_nm,
     tip_position_m,
 )
 from grabtwin.model.urdf import STRETCH
@@ -98,13 +96,13 @@ def free_swing(backend: str, cable_length_m: float, luff_deg: float) -> dict[str
     PIDs instead of the rig's 20 Hz hold, deflected in both planes at once
     (they decouple for small motion)."""
     luff = math.radians(luff_deg)
-    drives = ideal_drives(mechanical_model(DS, cable_length_m), luff)
+    drives = ideal_drives(DS, mechanical_model(DS, cable_length_m), luff)
 
     def slew(twin):
         return TorqueDrive(Pid(drives.slew, twin.timestep_s))
 
     def luff_drive(twin):
-        return TorqueDrive(Pid(drives.luff, twin.timestep_s, initial_effort=static_luff_torque_nm(twin.model, luff)))
+        return TorqueDrive(Pid(drives.luff, twin.timestep_s))
 
     rec = run_rig(DS, cable_length_m, Pose(luff, swing_rad=(AMPLITUDE_RAD, AMPLITUDE_RAD)), backend=backend,
                   duration_s=_duration_s(cable_length_m), timestep_s=DT, options=ModelOptions(),
@@ -119,13 +117,13 @@ def hoisted_free_swing(backend: str, built_m: float, paid_out_m: float, luff_deg
     luff = math.radians(luff_deg)
     with Twin(DS, built_m, backend=backend, timestep_s=DT) as twin:
         model = twin.model
-        drives = ideal_drives(model, luff)
+        drives = ideal_drives(DS, model, luff)
         twin.set_paid_out_length(paid_out_m)
         twin.place(0.0, luff, swing_rad=(AMPLITUDE_RAD, AMPLITUDE_RAD))
         # place() stretches the ropes for the built stiffness; start from
         # the axial rest at the paid-out one instead.
         twin.backend.set_state({STRETCH: stretch_at_rest_m(model, paid_out_m)})
-        slew, luff_pid = Pid(drives.slew, DT), Pid(drives.luff, DT, initial_effort=static_luff_torque_nm(model, luff))
+        slew, luff_pid = Pid(drives.slew, DT), Pid(drives.luff, DT)
         i_s, i_l = twin.i_slew, twin.i_luff
         n = round(_duration_s(paid_out_m) / DT)
         times, coms = [], []
@@ -145,7 +143,7 @@ def hoisted_free_swing(backend: str, built_m: float, paid_out_m: float, luff_deg
 def _linear(cable_length_m: float, luff_deg: float, *, built_m: float | None = None, model=None):
     model = mechanical_model(DS, cable_length_m if built_m is None else built_m) if model is None else model
     luff = math.radians(luff_deg)
-    modes = linear_swing_modes(model, luff, cable_length_m, drives=ideal_drives(model, luff))
+    modes = linear_swing_modes(model, luff, cable_length_m, drives=ideal_drives(DS, model, luff))
     return {p: modes.first(p) for p in PLANES}
 
 
@@ -160,28 +158,26 @@ def test_first_swing_modes_match_the_twins_free_swing(backend, cable_length_m, l
     for plane in PLANES:
         f, zeta = fitted[plane]
         assert linear[plane].freq_hz == pytest.approx(f, rel=FREQ_TOL), plane
-        # The PID's integrator feeds the swing (negative damping, as the
-        # free swing shows): the damped eigenproblem has it.
+        # The drives' damping of the swing (>= 0, tests/test_passivity.py):
+        # the damped eigenproblem has it.
         assert linear[plane].damping_ratio == pytest.approx(zeta, abs=ZETA_TOL), plane
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
-def test_the_check_fails_without_the_closed_loop_or_the_slew_friction(backend):
-    """What the closed loop and the friction damper are worth at 5 m, where
-    they matter most: leaving either out misses the free swing by more than
-    the tolerance."""
+def test_the_check_fails_without_the_closed_loop(backend):
+    """What the closed loop is worth at 5 m, where it matters most: leaving
+    it out misses the free swing by far more than the tolerance. (The slew
+    friction's tanh slope as a damper is worth 3e-6 there since the drives
+    hold the carriage at twice the references' bandwidth: below what a fit
+    of the free swing resolves, so it is not checked.)"""
     fitted = free_swing(backend, 5.0, 55.0)
     model = mechanical_model(DS, 5.0)
     luff = math.radians(55.0)
-    # Joints locked (the rig's stiff hold): the PID's compliance at the tip
-    # is worth -1.2e-3 tangential, -2.6e-3 radial.
+    # Joints locked (the rig's stiff hold): the drives' compliance at the
+    # tip is worth about -9e-4 tangential, -3.5e-3 radial.
     locked = linear_swing_modes(model, luff, drives=None)
     for plane in PLANES:
         assert abs(locked.first(plane).freq_hz / fitted[plane][0] - 1.0) > 50 * FREQ_TOL
-    # The Coulomb friction's tanh slope as a damper: -8e-5 tangential.
-    frictionless = dataclasses.replace(model, slew_friction_nm=0.0)
-    f_t = first_swing_frequencies_hz(frictionless, luff, drives=ideal_drives(model, luff))[0]
-    assert abs(f_t / fitted["tangential"][0] - 1.0) > 5 * FREQ_TOL
 
 
 # Paid out to at most twice the built length: the URDF's limits on the stretch
@@ -217,7 +213,7 @@ def test_map_interpolates_within_its_claim(machine, built_m):
     model = mechanical_model(ds, built_m)
     luff0 = math.radians(0.5 * (ds.boom.luff_min_deg + ds.boom.luff_max_deg))
     fmap = SwingFrequencyMap.for_twin(ds, model, luff0, ReplayOptions())
-    assert fmap.built_from(model, ideal_drives(model, luff0))
+    assert fmap.built_from(model, ideal_drives(ds, model, luff0))
     lengths, luffs = np.array(fmap.cable_lengths_m), np.array(fmap.luffs_rad)
     # Cell centres (in log length and luff, the spline's worst places) and
     # the middles of the grid lines, plus random points.
@@ -252,13 +248,13 @@ def test_map_covers_the_datasheet_ranges_and_clamps_outside():
     assert fmap.at(12.0, hi + 0.01) == fmap.at(12.0, hi)
     assert fmap.at(150.0, 1.0) == fmap.at(DS.cable.length_max_m, 1.0)
     # The map is of these drives: other gains give other figures.
-    assert not fmap.built_from(model, ideal_drives(model, math.radians(50.0)))
+    assert not fmap.built_from(model, ideal_drives(DS, model, math.radians(50.0)))
 
 
 def test_map_and_modes_refuse_lengths_the_built_rope_cannot_hang_at():
     model = mechanical_model(DS, 40.0)  # four 10 m segments
     assert shortest_paid_out_m(model) == pytest.approx(30.0)
-    fmap = SwingFrequencyMap.build(model, ideal_drives(model, 1.0), cable_range_m=(1.0, 100.0))
+    fmap = SwingFrequencyMap.build(model, ideal_drives(DS, model, 1.0), cable_range_m=(1.0, 100.0))
     assert 30.0 < fmap.cable_lengths_m[0] < 30.1
     with pytest.raises(ValueError, match="folds its lowest rope link"):
         linear_swing_modes(model, 1.0, 25.0, drives=None)
@@ -313,7 +309,7 @@ def test_tangential_and_radial_differ_by_the_grabs_inertia():
 def test_mode_shapes_are_per_metre_of_grab_swing():
     model = mechanical_model(DS, 15.0)
     luff = math.radians(64.0)
-    drives = ideal_drives(model, luff)
+    drives = ideal_drives(DS, model, luff)
     modes = linear_swing_modes(model, luff, drives=drives)
     for plane, arm in (("tangential", tip_position_m(model, luff)[0]),
                        ("radial", model.boom_length_m * math.sin(luff))):

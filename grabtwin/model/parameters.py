@@ -239,6 +239,20 @@ def static_luff_torque_nm(model: MechanicalModel, luff_rad: float) -> float:
     return g * c * (model.boom.mass_kg * model.boom.com_m[0] + hanging_mass_kg(model) * model.boom_length_m)
 
 
+def luff_gravity_moment_nm(model: MechanicalModel) -> float:
+    """The static luff torque at a horizontal boom: the static load at luff
+    angle q is this times cos(q)."""
+    return static_luff_torque_nm(model, 0.0)
+
+
+def slowest_swing_rad_s(model: MechanicalModel, cable_length_max_m: float) -> float:
+    """The grab's swing at the longest rope the machine pays out, as a simple
+    pendulum to its centre of mass: the slowest swing the drives must not
+    pump (the grab's own rocking puts the first mode a few per cent lower,
+    inside the controller's margin, grabtwin.twin.controller)."""
+    return math.sqrt(model.gravity_m_s2 / (cable_length_max_m - model.grab.com_m[2]))
+
+
 def slew_inertia_about_axis_kg_m2(model: MechanicalModel, luff_rad: float) -> float:
     """Carriage and boom about the slew axis, without the hanging ropes and
     grab: the inertia the slew drive sees above the swing frequencies, where

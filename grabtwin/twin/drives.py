@@ -28,7 +28,14 @@ from pathlib import Path
 from grabtwin.fmu_bridge import FmuCoupling, builtin_mapping_path, load_mapping
 from grabtwin.io.datasheet import Datasheet, flat_values
 from grabtwin.model.luff_geometry import LuffKinematics, stroke_max_m
-from grabtwin.twin.controller import Pid, pole_placement_gains
+from grabtwin.model.parameters import (
+    MechanicalModel,
+    luff_gravity_moment_nm,
+    luff_inertia_about_pivot_kg_m2,
+    slew_inertia_about_axis_kg_m2,
+    slowest_swing_rad_s,
+)
+from grabtwin.twin.controller import HOLD_TO_TRACKING_BANDWIDTH, Pid, PidGains, tracking_gains
 from grabtwin.twin.pressures import (
     annulus_area_m2,
     piston_area_m2,
@@ -97,12 +104,27 @@ def hydraulic_tracking_bandwidth_hz(requested_hz: float, valve_time_constant_s: 
     return min(requested_hz, 1.0 / (2.0 * math.pi * EFFORT_TO_TRACKING_BANDWIDTH * valve_time_constant_s))
 
 
-def hydraulic_tracking_pid(inertia_kg_m2: float, bandwidth_hz: float, valve_time_constant_s: float, dt: float,
-                           initial_effort: float = 0.0) -> Pid:
-    """The tracking PID of a hydraulic drive: the ideal drive's, at the
-    bandwidth its valve can carry."""
-    bw = hydraulic_tracking_bandwidth_hz(bandwidth_hz, valve_time_constant_s)
-    return Pid(pole_placement_gains(inertia_kg_m2, bw), dt, initial_effort=initial_effort)
+def tracking_gains_for(ds: Datasheet, model: MechanicalModel, luff0_rad: float, bandwidth_hz: float,
+                       hydraulics: str) -> tuple[PidGains, PidGains]:
+    """The slew and luff tracking controllers' gains of a twin whose drives
+    open at luff angle ``luff0_rad`` (the slew inertia is taken there): at
+    HOLD_TO_TRACKING_BANDWIDTH times the references' ``bandwidth_hz``, or at
+    the bandwidth its valve can carry for a drive
+    that is an FMU (``hydraulics``); the integrators kept passive down to the
+    machine's slowest swing; the luff's weight fed forward. One place for the
+    replay, the live runtime, the validation suite and the swing-mode
+    linearisation (grabtwin.twin.swing_modes)."""
+    slew_bw = luff_bw = hold_bw = HOLD_TO_TRACKING_BANDWIDTH * bandwidth_hz
+    if hydraulics in ("slew", "full"):
+        slew_bw = hydraulic_tracking_bandwidth_hz(hold_bw, ds.slew_drive.valve_time_constant_s)
+    if hydraulics == "full":
+        luff_bw = hydraulic_tracking_bandwidth_hz(hold_bw, ds.luff_drive.valve_time_constant_s)
+    slowest = slowest_swing_rad_s(model, ds.cable.length_max_m)
+    return (
+        tracking_gains(slew_inertia_about_axis_kg_m2(model, luff0_rad), slew_bw, slowest),
+        tracking_gains(luff_inertia_about_pivot_kg_m2(model), luff_bw, slowest,
+                       gravity_nm=luff_gravity_moment_nm(model)),
+    )
 
 
 class EffortLoop:
@@ -200,8 +222,8 @@ class SlewFmuDrive(_FmuDriveBase):
 class LuffFmuDrive(_FmuDriveBase):
     """Mast cylinders as an FMU; the FMU works in cylinder stroke, the joint
     in luff angle: stroke rate = lever * luff rate, torque = force * lever.
-    The tracking PID asks for a luff torque (its integrator starting at the
-    static one), the effort loop sets the valve for the cylinder force."""
+    The tracking PID asks for a luff torque (the static one fed forward),
+    the effort loop sets the valve for the cylinder force."""
 
     def __init__(self, ds: Datasheet, mapping, *, pid: Pid, dt: float, t0: float, p_piston0: float,
                  p_rod0: float, cache_dir=None):

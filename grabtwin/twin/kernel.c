@@ -19,8 +19,8 @@
 /* double parameters and state (in/out), shared by both engines */
 enum {
     D_FRICTION, D_DAMPING, D_SMOOTHING, D_L0, D_K0, D_REST, D_STIFFNESS, D_CABLE,
-    D_KP_S, D_KI_S, D_KD_S, D_DT_S, D_INT_S,
-    D_KP_L, D_KI_L, D_KD_L, D_DT_L, D_INT_L,
+    D_KP_S, D_KI_S, D_KD_S, D_DT_S, D_INT_S, D_G_S,
+    D_KP_L, D_KI_L, D_KD_L, D_DT_L, D_INT_L, D_G_L,
     D_COUNT
 };
 
@@ -30,7 +30,7 @@ enum {
 
 typedef struct {
     double friction, damping, smoothing, l0, k0, rest, stiffness, cable;
-    double kp_s, ki_s, kd_s, dt_s, int_s, kp_l, ki_l, kd_l, dt_l, int_l;
+    double kp_s, ki_s, kd_s, dt_s, int_s, g_s, kp_l, ki_l, kd_l, dt_l, int_l, g_l;
 } params;
 
 static void load(params *p, const double *d)
@@ -38,7 +38,9 @@ static void load(params *p, const double *d)
     p->friction = d[D_FRICTION]; p->damping = d[D_DAMPING]; p->smoothing = d[D_SMOOTHING];
     p->l0 = d[D_L0]; p->k0 = d[D_K0]; p->rest = d[D_REST]; p->stiffness = d[D_STIFFNESS]; p->cable = d[D_CABLE];
     p->kp_s = d[D_KP_S]; p->ki_s = d[D_KI_S]; p->kd_s = d[D_KD_S]; p->dt_s = d[D_DT_S]; p->int_s = d[D_INT_S];
+    p->g_s = d[D_G_S];
     p->kp_l = d[D_KP_L]; p->ki_l = d[D_KI_L]; p->kd_l = d[D_KD_L]; p->dt_l = d[D_DT_L]; p->int_l = d[D_INT_L];
+    p->g_l = d[D_G_L];
 }
 
 static void store(const params *p, double *d)
@@ -48,12 +50,13 @@ static void store(const params *p, double *d)
 }
 
 /* controller.Pid.__call__ */
-static double pid(double kp, double ki, double kd, double dt, double *integral,
+static double pid(double kp, double ki, double kd, double dt, double gravity, double *integral,
                   double q, double qd, double q_ref, double qd_ref)
 {
     double e = q_ref - q;
     *integral += ki * e * dt;
-    return kp * e + kd * (qd_ref - qd) + *integral;
+    double u = kp * e + kd * (qd_ref - qd) + *integral;
+    return gravity != 0.0 ? u + gravity * cos(q_ref) : u;
 }
 
 /* Twin.set_paid_out_length, applied when the length changes (as the core does) */
@@ -146,8 +149,8 @@ long grabtwin_bullet_run(void *const *fn, void *sm, const int *ints, double *dpa
                     goto fail;
                 omega[3 * k] = buf[4]; omega[3 * k + 1] = buf[5]; omega[3 * k + 2] = buf[6];
             }
-        tau_s = pid(p.kp_s, p.ki_s, p.kd_s, p.dt_s, &p.int_s, q[i_s], qd[i_s], r[0], r[1]);
-        tau_l = pid(p.kp_l, p.ki_l, p.kd_l, p.dt_l, &p.int_l, q[i_l], qd[i_l], r[2], r[3]);
+        tau_s = pid(p.kp_s, p.ki_s, p.kd_s, p.dt_s, p.g_s, &p.int_s, q[i_s], qd[i_s], r[0], r[1]);
+        tau_l = pid(p.kp_l, p.ki_l, p.kd_l, p.dt_l, p.g_l, &p.int_l, q[i_l], qd[i_l], r[2], r[3]);
         if (count > 0) {
             if (!((fn_i_hhip)fn[B_LINK_STATE])(sm, st, grab, link))
                 goto fail;
@@ -215,8 +218,8 @@ long grabtwin_mujoco_run(void *mj_step, void *mj_kinematics, const void *m, void
             q[j] = qpos[sq[j]];
             qd[j] = qvel[sv[j]];
         }
-        tau_s = pid(p.kp_s, p.ki_s, p.kd_s, p.dt_s, &p.int_s, q[i_s], qd[i_s], r[0], r[1]);
-        tau_l = pid(p.kp_l, p.ki_l, p.kd_l, p.dt_l, &p.int_l, q[i_l], qd[i_l], r[2], r[3]);
+        tau_s = pid(p.kp_s, p.ki_s, p.kd_s, p.dt_s, p.g_s, &p.int_s, q[i_s], qd[i_s], r[0], r[1]);
+        tau_l = pid(p.kp_l, p.ki_l, p.kd_l, p.dt_l, p.g_l, &p.int_l, q[i_l], qd[i_l], r[2], r[3]);
         if (count > 0) {
             /* the body poses of this state (mj_step leaves them one step
              * behind; Python's link_com does the same) */

@@ -54,7 +54,8 @@ OUT_WIDTH = 10
 
 # Order of the double parameters in kernel.c (enum D_*).
 (_D_FRICTION, _D_DAMPING, _D_SMOOTHING, _D_L0, _D_K0, _D_REST, _D_STIFFNESS, _D_CABLE,
- _D_KP_S, _D_KI_S, _D_KD_S, _D_DT_S, _D_INT_S, _D_KP_L, _D_KI_L, _D_KD_L, _D_DT_L, _D_INT_L, _D_COUNT) = range(19)
+ _D_KP_S, _D_KI_S, _D_KD_S, _D_DT_S, _D_INT_S, _D_G_S, _D_KP_L, _D_KI_L, _D_KD_L, _D_DT_L, _D_INT_L, _D_G_L,
+ _D_COUNT) = range(21)
 
 _BULLET_FUNCTIONS = (
     "b3InitStepSimulationCommand", "b3SubmitClientCommandAndWaitStatus", "b3JointControlCommandInit2",
@@ -309,7 +310,7 @@ class IdealLoop:
             return
         twin, d = self.twin, self._d
         for base, pid in ((_D_KP_S, self.slew_pid), (_D_KP_L, self.luff_pid)):
-            d[base:base + 5] = (pid.kp, pid.ki, pid.kd, pid.dt, pid.integral)
+            d[base:base + 6] = (pid.kp, pid.ki, pid.kd, pid.dt, pid.integral, pid.gravity)
         d[_D_REST], d[_D_STIFFNESS], d[_D_CABLE] = twin.stretch_rest_m, twin.stiffness_n_m, twin.paid_out_m
         done = self._run(refs, counts, out, n)
         self.slew_pid.integral, self.luff_pid.integral = float(d[_D_INT_S]), float(d[_D_INT_L])

@@ -31,21 +31,15 @@ import numpy as np
 from grabtwin.io.datasheet import Datasheet
 from grabtwin.io.machine_log import MachineLog
 from grabtwin.model.luff_geometry import lever_arm_m
-from grabtwin.model.parameters import (
-    MechanicalModel,
-    ModelOptions,
-    luff_inertia_about_pivot_kg_m2,
-    slew_inertia_about_axis_kg_m2,
-    static_luff_torque_nm,
-)
-from grabtwin.twin.controller import Pid, pole_placement_gains
+from grabtwin.model.parameters import MechanicalModel, ModelOptions, static_luff_torque_nm
+from grabtwin.twin.controller import Pid
 from grabtwin.twin.drives import (
     HYDRAULICS,
     FmuMappings,
     LuffFmuDrive,
     SlewFmuDrive,
     TorqueDrive,
-    hydraulic_tracking_pid,
+    tracking_gains_for,
 )
 from grabtwin.twin.core import SteppingCore
 from grabtwin.twin.machine import Twin
@@ -89,7 +83,21 @@ class ReplayResult:
 
 def _check_log_fits_machine(ds: Datasheet, log: MachineLog, options: ReplayOptions) -> None:
     """A log outside the machine's ranges means the wrong datasheet or a bad
-    recording: say which column leaves which range, and where."""
+    recording: say which column leaves which range, and where.
+
+    A log longer than 24 h of machine time is refused too: the replay steps
+    (and keeps references for) every time step of the span, so a two-row log
+    over 1e12 s would ask for 5e14 steps and run out of memory instead of
+    saying why. A real recording is a shift at most."""
+    max_duration_s = 24 * 3600.0
+    t_log = log.time
+    span = float(t_log[-1]) - float(t_log[0])
+    if not span <= max_duration_s:
+        raise ValueError(
+            f"{log.source}: column 'time': the log spans {span:.6g} s (t = {float(t_log[0])!r} ... "
+            f"{float(t_log[-1])!r} s), {span / options.timestep_s:.3g} replay steps of {options.timestep_s:g} s; "
+            f"a replay takes at most {max_duration_s:g} s (24 h) of machine time"
+        )
     checks = [("cable_length", ds.cable.length_min_m, ds.cable.length_max_m, "[cable] length_min_m..length_max_m")]
     if options.hydraulics == "full":
         # The mast cylinders cannot stroke beyond their ends.
@@ -187,28 +195,23 @@ def open_drives(ds: Datasheet, model: MechanicalModel, options: ReplayOptions, l
     machine's line pressures at t0 where they are known (``pressures``, by
     machine-log column); the piston pressure is the one that holds the boom
     at rest, so that the twin starts in equilibrium."""
-    dt, bw = options.timestep_s, options.tracking_bandwidth_hz
-    static_luff = static_luff_torque_nm(model, luff0)
-    slew_inertia = slew_inertia_about_axis_kg_m2(model, luff0)
-    luff_inertia = luff_inertia_about_pivot_kg_m2(model)
-    slew = TorqueDrive(Pid(pole_placement_gains(slew_inertia, bw), dt))
-    luff = TorqueDrive(Pid(pole_placement_gains(luff_inertia, bw), dt, initial_effort=static_luff))
+    dt = options.timestep_s
+    slew_gains, luff_gains = tracking_gains_for(ds, model, luff0, options.tracking_bandwidth_hz, options.hydraulics)
+    slew, luff = TorqueDrive(Pid(slew_gains, dt)), TorqueDrive(Pid(luff_gains, dt))
     try:
         if options.hydraulics in ("slew", "full"):
             sd = ds.slew_drive
             mean = 0.5 * (sd.supply_pressure_pa + sd.tank_pressure_pa)
-            pid = hydraulic_tracking_pid(slew_inertia, bw, sd.valve_time_constant_s, dt)
-            slew = SlewFmuDrive(ds, options.fmus.slew_mapping(), pid=pid, dt=dt, t0=t0,
+            slew = SlewFmuDrive(ds, options.fmus.slew_mapping(), pid=Pid(slew_gains, dt), dt=dt, t0=t0,
                                 p_a0=pressures.get("p_slew_a", mean), p_b0=pressures.get("p_slew_b", mean),
                                 cache_dir=options.fmu_cache_dir)
         if options.hydraulics == "full":
             ld = ds.luff_drive
             p_rod = pressures.get("p_luff_rod", ld.tank_pressure_pa)
-            force = static_luff / float(lever_arm_m(ds, luff0))
+            force = static_luff_torque_nm(model, luff0) / float(lever_arm_m(ds, luff0))
             p_piston = (force / ld.cylinders + p_rod * annulus_area_m2(ld)) / piston_area_m2(ld)
-            pid = hydraulic_tracking_pid(luff_inertia, bw, ld.valve_time_constant_s, dt, initial_effort=static_luff)
-            luff = LuffFmuDrive(ds, options.fmus.luff_mapping(), pid=pid, dt=dt, t0=t0, p_piston0=p_piston,
-                                p_rod0=p_rod, cache_dir=options.fmu_cache_dir)
+            luff = LuffFmuDrive(ds, options.fmus.luff_mapping(), pid=Pid(luff_gains, dt), dt=dt, t0=t0,
+                                p_piston0=p_piston, p_rod0=p_rod, cache_dir=options.fmu_cache_dir)
     except BaseException:
         slew.close()
         luff.close()

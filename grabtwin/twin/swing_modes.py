@@ -7,28 +7,23 @@ Which configuration
 -------------------
 The frequencies are those of the twin as the replay and the live runtime run
 it with ideal drives (``hydraulics none``), standing still after a motion:
-slew and luff each held at a fixed reference by the tracking PID of
-grabtwin.twin.controller with the gains grabtwin.twin.replay.open_drives
+slew and luff each held at a fixed reference by the tracking controller of
+grabtwin.twin.controller with the gains grabtwin.twin.drives.tracking_gains_for
 gives it (fixed when the drives open: :func:`ideal_drives`), plus the
 twin's passive laws (grabtwin.twin.forces): the slew ring's Coulomb
 friction, linearised at zero rate as the viscous damper
 F / FRICTION_SMOOTHING_RAD_S of its tanh, and its viscous damping; the ropes'
 axial spring; the bending damping between rope segments.
 
-Closed loop, because the PID is soft at the swing frequencies: the boom tip
-yields to the grab's pull. Against the validation rig's stiff 20 Hz hold,
-the twin's own free swing (both engines, measured with
-grabtwin.validation.rig) is slower by 1.1e-3 tangential and 2.6e-3 /
-3.6e-3 radial (luff 55 / 75 deg) at 5 m, 2.7e-4 / 6-9e-4 at 15 m and
-2-5e-5 / 1-1.5e-4 at 40 m; the slew friction's damper alone is worth
--8e-5 at 5 m (below 1e-5 from 15 m). Both exceed the 0.05 % the figure is
-good for, so the carriage's inertia, the tip's radius, the PID (stiffness,
-damping and integrator) and the friction are all in the model. The PID's
-integrator also acts as a negative damper below its corner frequency
-(ki / w^2 exceeds kd plus the friction's damper at the swing frequency), so
-the twin's swing grows slowly: damping ratios -0.0001 to -0.007, which the
-free swing shows too. ``drives=None`` gives the rigidly held tip instead
-(joints locked: the rope chain's own modes, grabtwin.validation.chain).
+Closed loop, because the drives are compliant at the swing frequencies: the
+boom tip yields to the grab's pull. Against a locked carriage and boom the
+sample machine's swing at 5 m is slower by about 9e-4 tangential and 3.5e-3
+radial (more than the 0.05 % the figure is good for), so the carriage's
+inertia, the tip's radius, the controller (stiffness, damping, its slow
+integrator) and the friction are all in the model; the integrator is slow
+enough that every swing mode stays damped (tests/test_passivity.py).
+``drives=None`` gives the rigidly held tip instead (joints locked: the rope
+chain's own modes, grabtwin.validation.chain).
 
 The model is the one the twin was built with: at a paid-out length other
 than the built one only the stretch joint's rest length and the ropes'
@@ -76,10 +71,9 @@ from scipy.interpolate import CubicSpline
 from grabtwin.model.parameters import (
     MechanicalModel,
     luff_inertia_about_pivot_kg_m2,
-    slew_inertia_about_axis_kg_m2,
     tip_position_m,
 )
-from grabtwin.twin.controller import PidGains, pole_placement_gains
+from grabtwin.twin.controller import PidGains
 from grabtwin.twin.forces import FRICTION_SMOOTHING_RAD_S
 
 PLANES = ("tangential", "radial")
@@ -96,16 +90,17 @@ class IdealDrives:
     luff: PidGains
 
 
-def ideal_drives(model: MechanicalModel, luff0_rad: float, bandwidth_hz: float = 1.0) -> IdealDrives:
-    """The gains the replay and the live runtime give their ideal drives
-    (grabtwin.twin.replay.open_drives): fixed when the drives open, the slew
-    gains scaled by the slew inertia at the first sample's luff
+def ideal_drives(datasheet, model: MechanicalModel, luff0_rad: float, bandwidth_hz: float = 1.0,
+                 hydraulics: str = "none") -> IdealDrives:
+    """The gains the replay and the live runtime give their drives
+    (grabtwin.twin.drives.tracking_gains_for): fixed when the drives open,
+    the slew gains scaled by the slew inertia at the first sample's luff
     ``luff0_rad``; a frequency map is built for one such set and stays
-    valid while the boom luffs."""
-    return IdealDrives(
-        slew=pole_placement_gains(slew_inertia_about_axis_kg_m2(model, luff0_rad), bandwidth_hz),
-        luff=pole_placement_gains(luff_inertia_about_pivot_kg_m2(model), bandwidth_hz),
-    )
+    valid while the boom luffs. (The luff's gravity feedforward acts on the
+    reference only and has no part in the linear dynamics.)"""
+    from grabtwin.twin.drives import tracking_gains_for
+
+    return IdealDrives(*tracking_gains_for(datasheet, model, luff0_rad, bandwidth_hz, hydraulics))
 
 
 # -- the linear system ----------------------------------------------------------
@@ -510,16 +505,7 @@ class SwingFrequencyMap:
         effort lag at the spool's time constant halves the radial error
         only, the mast cylinders' oil column and load-dependent valve gain
         make the rest."""
-        from grabtwin.twin.drives import hydraulic_tracking_bandwidth_hz
-
-        bw = options.tracking_bandwidth_hz
-        drives = ideal_drives(model, luff0_rad, bw)
-        if options.hydraulics in ("slew", "full"):
-            bw_s = hydraulic_tracking_bandwidth_hz(bw, datasheet.slew_drive.valve_time_constant_s)
-            drives = IdealDrives(ideal_drives(model, luff0_rad, bw_s).slew, drives.luff)
-        if options.hydraulics == "full":
-            bw_l = hydraulic_tracking_bandwidth_hz(bw, datasheet.luff_drive.valve_time_constant_s)
-            drives = IdealDrives(drives.slew, ideal_drives(model, luff0_rad, bw_l).luff)
+        drives = ideal_drives(datasheet, model, luff0_rad, options.tracking_bandwidth_hz, options.hydraulics)
         cable = datasheet.cable
         return cls.build(model, drives, cable_range_m=(cable.length_min_m, cable.length_max_m))
 

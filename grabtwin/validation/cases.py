@@ -12,7 +12,7 @@ time step, the rope's discretisation, the rig's hold, the excitation
 amplitude, the fit -- as an error budget computed beside the measurement
 (``Row.budget``), and a tolerance a stated margin above the largest error
 measured. The numbers in the comments were measured with this code
-(both engines agree to better than 1e-6 relative in every case).
+(both engines agree to 4e-10 or better in every case).
 
 Frequencies are measured by the least-squares fit of damped sinusoids of
 :mod:`grabtwin.validation.fit`, seeded at the reference. On these
@@ -443,11 +443,20 @@ SLEW_LENGTHS_M = (5.0, 20.0)
 SLEW_TIMESTEP_S = 1e-3  # the FMUs' nominal communication step
 SLEW_INITIAL_RATE_RAD_S = 5e-3  # +-16 bar in each line, far from tank and relief
 SLEW_PERIODS = 20.0
-# Measured errors: -5.0e-6 (5 m), -8e-7 (20 m). Budget: the staggered
-# co-simulation's symplectic coupling +(w dt)^2 / 24 = +1.7e-6 at 1 ms,
-# semi-implicit Euler on the carriage and the swing < 1e-5, fit < 1e-6.
-# Tolerance 5e-5: 4x the budget sum (1.2e-5); leaving out the hanging grab's
-# apparent inertia would be 2.5e-2 (5 m), forward-Euler coupling -1.3e-5.
+# The reference is Merritt's f_h with J_t = carriage + boom + R^2 times the
+# apparent mass, at f_h, of the continuous heavy rope carrying the rigid
+# grab (references.hanging_apparent_mass_kg: the closed form of the
+# pendulum cases, driven at the sheave), solved for f_h. The twin's own
+# discretised rope (its linear chain, grabtwin.validation.chain) is not in
+# the reference: how far its apparent inertia moves f_h is the budget's
+# "rope discretisation" term, computed per row: +1.4e-6 (5 m, 1 segment),
+# +2.76e-5 (20 m, 2 segments). Measured errors against the chain were
+# -5.0e-6 (5 m) and -8e-7 (20 m), so against the continuum -3.6e-6 and
+# +2.7e-5. Budget: the rope discretisation, the staggered co-simulation's
+# symplectic coupling +(w dt)^2 / 24 = +1.7e-6 at 1 ms, semi-implicit Euler
+# on the carriage +1.6e-6, fit < 1e-6; largest sum 3.1e-5 (20 m).
+# Tolerance 5e-5: 1.6x that; leaving out the hanging grab's apparent
+# inertia would be 2.5e-2 (5 m), forward-Euler coupling -1.3e-5.
 SLEW_TOLERANCE = 5e-5
 
 
@@ -475,9 +484,17 @@ def _slew_hydraulic(ctx: CaseContext) -> list[Row]:
         j0 = slew_axis_inertia_kg_m2(model, LUFF_RAD)
         radius = tip_position_m(model, LUFF_RAD)[0]
         f_decoupled = ref.merritt_hz(k_h, j0)
+        # The twin's chain: the seeds of the fit and the discretisation budget.
         modes = carriage_modes_hz(twin_chain(model, "tangential"), g, inertia_kg_m2=j0, stiffness_nm_rad=k_h,
                                   radius_m=radius)
-        f_ref = float(modes[np.argmin(np.abs(modes - f_decoupled))])
+        f_chain = float(modes[np.argmin(np.abs(modes - f_decoupled))])
+        hg = hanging_grab(model, "tangential")
+
+        def apparent_mass(omega, hg=hg):
+            return ref.hanging_apparent_mass_kg(hg.rope_length_m, hg.rope_mass_per_m, hg.grab_mass_kg,
+                                                hg.com_below_attachment_m, hg.grab_inertia_kg_m2, g, omega)
+
+        f_ref = ref.merritt_with_hanging_load_hz(k_h, j0, radius, apparent_mass, f_chain)
         # The hanging grab's apparent inertia at f_ref: Merritt's formula
         # solved for J_t at the coupled frequency.
         j_total = k_h / (2.0 * math.pi * f_ref) ** 2
@@ -497,9 +514,11 @@ def _slew_hydraulic(ctx: CaseContext) -> list[Row]:
             measured[backend] = h.frequency_hz
             zeta[backend] = _damping_ratio(h)
         shift = ref.staggered_coupling_shift(2.0 * math.pi * f_ref, SLEW_TIMESTEP_S)
-        budget = {"staggered co-simulation coupling": shift,
+        budget = {"rope discretisation (the twin's chain against the continuum)": f_chain / f_ref - 1.0,
+                  "staggered co-simulation coupling": shift,
                   "time step (mechanics)": symplectic_shift(f_ref, SLEW_TIMESTEP_S)}
-        extra = {"f_grab_decoupled_hz": f_decoupled, "J_carriage_boom_kg_m2": j0, "J_total_kg_m2": j_total,
+        extra = {"f_grab_decoupled_hz": f_decoupled, "f_twin_chain_hz": f_chain, "J_carriage_boom_kg_m2": j0,
+                 "J_total_kg_m2": j_total,
                  "k_h_nm_rad": k_h,
                  **{f"zeta_{b}": z for b, z in zeta.items()}, "timestep_s": SLEW_TIMESTEP_S}
         rows.append(Row("slew_hydraulic", f"L = {length:g} m, valve centred", "hydraulic natural frequency", "Hz",
@@ -524,9 +543,10 @@ STATIC_AVERAGE_PERIODS = 2  # of the radial swing, at the end of the run
 # proportional to the swing (measured with the earlier valve loop, which
 # closed the position loop through the valve: -6e-6 at 2 % start offset,
 # -3.1e-5 at 10 %, falling to -7e-6 over 6 periods). Measured errors at 5 %
-# with the cascade (tracking PID -> effort loop): -3.3e-6 .. -3.7e-5.
-# Tolerance 1e-4 (0.017 bar of 170, a sixth of the log's 0.1 bar
-# resolution): 2.7x the largest measured.
+# with the cascade (tracking PID -> effort loop): -5.0e-6 (50 deg),
+# -2.26e-5 (64 deg), -1.41e-5 (78 deg); an earlier tuning of the loop gave
+# up to -3.7e-5. Tolerance 1e-4 (0.017 bar of 170, a sixth of the log's
+# 0.1 bar resolution): 4.4x the largest measured now, 2.7x the earlier.
 STATIC_TOLERANCE = 1e-4
 
 
@@ -534,30 +554,23 @@ def _full_hydraulics(ctx: CaseContext, luff_rad: float, p_piston0: float):
     """Slew and luff drives as in a replay with --hydraulics full (tracking
     at the replay's 1 Hz, or what the valves can carry), the piston starting
     at ``p_piston0``."""
-    from grabtwin.twin.drives import (
-        FmuMappings,
-        LuffFmuDrive,
-        SlewFmuDrive,
-        hydraulic_tracking_pid,
-    )
+    from grabtwin.twin.controller import Pid
+    from grabtwin.twin.drives import FmuMappings, LuffFmuDrive, SlewFmuDrive, tracking_gains_for
 
     ds = ctx.datasheet
-    sd, ld = ds.slew_drive, ds.luff_drive
+    sd = ds.slew_drive
     bandwidth_hz = 1.0  # the replay's tracking bandwidth
 
     def slew_fmu(twin):
         p = 0.5 * (sd.supply_pressure_pa + sd.tank_pressure_pa)
-        pid = hydraulic_tracking_pid(slew_inertia_about_axis_kg_m2(twin.model, luff_rad), bandwidth_hz,
-                                     sd.valve_time_constant_s, twin.timestep_s)
-        return SlewFmuDrive(ds, FmuMappings().slew_mapping(), pid=pid, dt=twin.timestep_s, t0=0.0, p_a0=p, p_b0=p,
-                            cache_dir=ctx.fmu_cache_dir)
+        gains = tracking_gains_for(ds, twin.model, luff_rad, bandwidth_hz, "full")[0]
+        return SlewFmuDrive(ds, FmuMappings().slew_mapping(), pid=Pid(gains, twin.timestep_s), dt=twin.timestep_s,
+                            t0=0.0, p_a0=p, p_b0=p, cache_dir=ctx.fmu_cache_dir)
 
     def luff_fmu(twin):
-        pid = hydraulic_tracking_pid(luff_inertia_about_pivot_kg_m2(twin.model), bandwidth_hz,
-                                     ld.valve_time_constant_s, twin.timestep_s,
-                                     initial_effort=static_luff_torque_nm(twin.model, luff_rad))
-        return LuffFmuDrive(ds, FmuMappings().luff_mapping(), pid=pid, dt=twin.timestep_s, t0=0.0,
-                            p_piston0=p_piston0, p_rod0=STATIC_ROD_START_PA, cache_dir=ctx.fmu_cache_dir)
+        gains = tracking_gains_for(ds, twin.model, luff_rad, bandwidth_hz, "full")[1]
+        return LuffFmuDrive(ds, FmuMappings().luff_mapping(), pid=Pid(gains, twin.timestep_s), dt=twin.timestep_s,
+                            t0=0.0, p_piston0=p_piston0, p_rod0=STATIC_ROD_START_PA, cache_dir=ctx.fmu_cache_dir)
 
     return slew_fmu, luff_fmu
 
@@ -719,20 +732,22 @@ CASES: tuple[Case, ...] = (
          "+4.6e-4 (20 m); step 9e-6; measured = the lumping to 1e-5; tolerance 2x the largest budget sum.",
          _axial_bounce),
     Case("slew_hydraulic", "Slew drive's hydraulic natural frequency (valve centred)",
-         "f_h = sqrt(2 beta D_m^2 / (V J_t)) / 2 pi, J_t = carriage + boom + the hanging rope and grab's "
-         "apparent inertia at f_h (negative above the swing modes: the grab decouples)",
+         "f_h = sqrt(2 beta D_m^2 / (V J_t)) / 2 pi, J_t = carriage + boom + R^2 times the apparent mass at f_h "
+         "of the continuous heavy rope carrying the rigid grab, driven at the sheave (negative above the swing "
+         "modes: the grab decouples)",
          "Merritt, Hydraulic Control Systems (1967), ch. 6; pendulum absorber: Den Hartog, Mechanical "
-         "Vibrations, ch. 3",
+         "Vibrations, ch. 3; the heavy rope: Meirovitch, Fundamentals of Vibrations, sec. 8.6",
          SLEW_TOLERANCE,
-         "budget: staggered (symplectic) co-simulation +(w dt)^2 / 24 = 1.7e-6 at 1 ms, mechanics step "
-         "< 1e-5, fit < 1e-6; measured <= 5e-6; tolerance 4x the budget sum of 1.2e-5.",
+         "budget: rope discretisation (the twin's chain against the continuum, computed) <= 2.8e-5 at 20 m, "
+         "staggered (symplectic) co-simulation +(w dt)^2 / 24 = 1.7e-6 at 1 ms, mechanics step 1.6e-6, "
+         "fit < 1e-6; measured <= 2.7e-5; tolerance 1.6x the largest budget sum (3.1e-5).",
          _slew_hydraulic),
     Case("static_luff_pressure", "Static mast-cylinder pressure (full hydraulics, boom and grab at rest)",
          "p_piston = (F / n + p_rod A_rod) / A_piston, F = static luff torque / lever arm",
          "statics of the boom (moment balance about the pivot) and of the piston",
          STATIC_TOLERANCE,
          "error: the residual of the swing's pressure modulation averaged over two radial swing periods "
-         "(proportional to the 5 % start offset); measured <= 1.5e-5; tolerance 6.5x.",
+         "(proportional to the 5 % start offset); measured <= 2.3e-5; tolerance 4.4x.",
          _static_pressure),
     Case("slewing_swing", "Swing under a boom slewing at constant rate (point-like grab)",
          "small oscillations of a spherical pendulum hung at radius R from an axis turning at Omega, about "
