@@ -70,7 +70,7 @@ def run(name: str, hydraulics: str, backend: str, wall_s: float, speed: float, v
             stop = threading.Event()
             thread = threading.Thread(target=_drain, args=(sub, stop, seen), daemon=True)
             thread.start()
-        live = subprocess.Popen(args, stdout=subprocess.PIPE, text=True, preexec_fn=_pin(0))
+        live = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=_pin(0))
         port = int(live.stdout.readline().strip().rsplit(":", 1)[1])
         streamer = subprocess.Popen([*CLI, "stream", str(SAMPLES / f"{name}.csv"), "--to", f"127.0.0.1:{port}",
                                      "--speed", f"{speed:g}", "--loop"], stdout=subprocess.DEVNULL,
@@ -83,7 +83,9 @@ def run(name: str, hydraulics: str, backend: str, wall_s: float, speed: float, v
         finally:
             streamer.terminate()
             streamer.wait()
-        live.wait(timeout=60)
+        _, err = live.communicate(timeout=60)
+        if live.returncode != 0:
+            raise RuntimeError(f"grabtwin live exited {live.returncode}: {err.strip()}")
         if stop is not None:
             stop.set()
             thread.join()
@@ -102,19 +104,21 @@ def main() -> None:
     ap.add_argument("--memory-speed", type=float, default=12.0, help="speed of the one-hour memory run (0: skip)")
     ap.add_argument("--view", action="store_true", help="a subscriber receives the published results")
     args = ap.parse_args()
-    rows = [run(args.log, h, args.backend, args.minutes * 60.0, 1.0, args.view) for h in args.hydraulics]
+    runs = [(h, args.minutes * 60.0, 1.0) for h in args.hydraulics]
     if args.memory_speed > 0:
-        rows.append(run(args.log, args.hydraulics[0], args.backend, 3600.0 / args.memory_speed, args.memory_speed,
-                        args.view))
+        runs.append((args.hydraulics[0], 3600.0 / args.memory_speed, args.memory_speed))
     print(f"grabtwin live, {args.backend}, {args.log} looped at 100 Hz x speed, view={args.view}")
     print("| hydraulics | speed | wall [s] | accepted | lateness p50 [ms] | p99 [ms] | max [ms] | overruns "
           "| RSS at 10 s [MB] | RSS at end [MB] | growth [MB] | simulated [s] |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
-    for r in rows:
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|", flush=True)
+    rows = []
+    for hydraulics, wall_s, speed in runs:  # each row as it is done: a long run's figures are not lost
+        r = run(args.log, hydraulics, args.backend, wall_s, speed, args.view)
+        rows.append(r)
         print(f"| {r['hydraulics']} | x{r['speed']:g} | {r['wall_s_streamed']:.0f} | {r['accepted']} "
               f"| {r['lateness_p50_s'] * 1e3:.3f} | {r['lateness_p99_s'] * 1e3:.3f} | {r['lateness_max_s'] * 1e3:.1f} "
               f"| {r['overruns']} | {r['rss_start_mb']:.1f} | {r['rss_end_mb']:.1f} "
-              f"| {r['rss_end_mb'] - r['rss_start_mb']:+.1f} | {r['simulated_s']:.0f} |")
+              f"| {r['rss_end_mb'] - r['rss_start_mb']:+.1f} | {r['simulated_s']:.0f} |", flush=True)
     print(json.dumps(rows))
 
 

@@ -19,7 +19,7 @@ import pytest
 
 from conftest import SAMPLE_DIR, sample
 from grabtwin.io.machine_log import read_log, write_log
-from grabtwin.live.recorder import read_recording
+from grabtwin.live.recorder import read_recording, read_timing
 from grabtwin.live.stream import hostile_datagrams, play_datagrams
 
 DATASHEET = SAMPLE_DIR / "sample-01-slew90-L05.toml"
@@ -50,6 +50,14 @@ class Subscriber:
             except TimeoutError:
                 continue
             self.results.append((time.monotonic(), json.loads(data)))
+
+    def wait_for_accepted(self, n: int, timeout_s: float = 60.0) -> None:
+        """Until a result reports n samples accepted (the twin has caught up)."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if self.results and self.results[-1][1]["accepted"] >= n:
+                return
+            time.sleep(0.05)
 
     def close(self):
         self._stop.set()
@@ -103,7 +111,7 @@ def test_live_equals_offline(tmp_path, backend):
         streamed = subprocess.run([*CLI, "stream", str(LOG), "--to", f"127.0.0.1:{port}", "--speed", "10"],
                                   capture_output=True, text=True, timeout=60)
         assert streamed.returncode == 0, streamed.stderr
-        time.sleep(0.3)
+        sub.wait_for_accepted(read_log(LOG).n_samples)  # a loaded machine may leave the twin behind
         took = stop_live(proc)
     finally:
         if proc.poll() is None:
@@ -238,3 +246,27 @@ def test_lateness_percentiles_within_their_bin():
     for q in (50, 99):
         # Log bins of 1.16 % width: the geometric middle is within 0.6 %.
         assert s[f"p{q}"] == pytest.approx(np.percentile(values, q), rel=0.008)
+
+
+def test_a_twin_that_falls_behind_catches_up_without_dropping(tmp_path):
+    """Streamed 40x faster than real time the twin cannot keep up (each
+    sample costs it more than the 0.25 ms the stream leaves): samples wait in
+    the socket and are all taken, late, in order."""
+    sub = Subscriber()
+    proc, port = start_live(tmp_path / "rec", publish=sub.address)
+    n = read_log(LOG).n_samples
+    try:
+        subprocess.run([*CLI, "stream", str(LOG), "--to", f"127.0.0.1:{port}", "--speed", "40"], check=True,
+                       capture_output=True, timeout=60)
+        sub.wait_for_accepted(n)
+        stop_live(proc)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        sub.close()
+    rec = read_recording(tmp_path / "rec")
+    assert rec.summary["accepted"] == n and rec.summary["lost"] == 0 and rec.summary["duplicate"] == 0
+    assert rec.summary["overflowed"] == 0 and rec.summary["unprocessed"] == 0
+    assert rec.summary["overruns"] > 0  # it did fall behind
+    assert rec.summary["lateness_max_s"] > 0.1
+    np.testing.assert_array_equal(rec.timing["seq"], np.arange(n))

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import collections
 import math
+import queue
 import socket
 import struct
 import threading
@@ -72,7 +73,17 @@ class _Clock:
 
 
 class _Receiver:
-    """The UDP socket, with the arrival time of each datagram."""
+    """The UDP socket, drained by a thread of its own into a queue, with
+    the arrival time of each datagram.
+
+    The kernel's buffer alone holds a few thousand datagrams (8 MB where the
+    system allows it); a twin that falls behind a fast stream for longer
+    would lose samples there. The thread takes each datagram off the socket
+    as it comes (it needs the GIL only briefly, and the C loop and the
+    socket calls release it), so samples wait in the queue instead, up to
+    MAX_BACKLOG of them (about 100 s of a 1 kHz stream)."""
+
+    MAX_BACKLOG = 100_000
 
     def __init__(self, address: tuple[str, int], clock: _Clock):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -82,18 +93,27 @@ class _Receiver:
             if self._stamped:
                 self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_TIMESTAMPNS, 1)
             self.sock.bind(address)
+        except OSError as exc:
+            self.sock.close()
+            raise ValueError(f"--listen {address[0]}:{address[1]}: cannot listen there: {exc.strerror or exc}") \
+                from None
         except BaseException:
             self.sock.close()
             raise
+        self.sock.settimeout(MAX_WAIT_S)
         self._clock = clock
         self._anc = socket.CMSG_SPACE(16)
+        self._queue: queue.SimpleQueue[tuple[bytes, float]] = queue.SimpleQueue()
+        self.overflowed = 0  # datagrams dropped because the backlog was full
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._drain, name="grabtwin-receiver", daemon=True)
+        self._thread.start()
 
     @property
     def address(self) -> tuple[str, int]:
         return self.sock.getsockname()[:2]
 
-    def receive(self, timeout_s: float) -> tuple[bytes, float] | None:
-        self.sock.settimeout(max(timeout_s, 0.0))
+    def _read(self) -> tuple[bytes, float] | None:
         try:
             if not self._stamped:
                 data = self.sock.recv(RECV_BUFFER_BYTES)
@@ -107,7 +127,33 @@ class _Receiver:
                 return data, self._clock.of_ns(sec * 1_000_000_000 + nsec)
         return data, self._clock.now()
 
+    def _drain(self) -> None:
+        while not self._stop.is_set():
+            try:
+                got = self._read()
+            except OSError:  # the socket was closed under us: stopping
+                return
+            if got is None:
+                continue
+            if self._queue.qsize() >= self.MAX_BACKLOG:
+                self.overflowed += 1
+            else:
+                self._queue.put(got)
+
+    def receive(self, timeout_s: float) -> tuple[bytes, float] | None:
+        """The next datagram and its arrival time, or None after timeout_s."""
+        try:
+            return self._queue.get(timeout=max(timeout_s, 0.0))
+        except queue.Empty:
+            return None
+
+    @property
+    def backlog(self) -> int:
+        return self._queue.qsize()
+
     def close(self) -> None:
+        self._stop.set()
+        self._thread.join()
         self.sock.close()
 
 
@@ -156,10 +202,31 @@ class _Lateness:
         return float(np.percentile([x for _, x in self._recent], 99))
 
 
+class _TwinRows:
+    """An observer of the core: every row it records as a row of the
+    simulated log, with the swing, to the recorder; the latest kept for
+    the published results."""
+
+    def __init__(self, ds: Datasheet, core: SteppingCore, recorder: Recorder):
+        self._ds, self._model, self._recorder = ds, core.twin.model, recorder
+        self._hydraulic = {"slew_hydraulic": core.slew.hydraulic, "luff_hydraulic": core.luff.hydraulic}
+        self.latest: dict[str, float] = {}
+
+    def __call__(self, frames: Frames) -> None:
+        cols = simulated_columns(self._ds, frames.columns, **self._hydraulic)
+        cols["swing_tangential"], cols["swing_radial"] = swing_components(
+            self._model, cols["slew_angle"], cols["luff_angle"], cols["grab_x"], cols["grab_y"])
+        names = list(cols)
+        for k, t in enumerate(frames.time.tolist()):
+            row = {"time": t, **{name: float(cols[name][k]) for name in names}}
+            self._recorder.append("twin", row)
+            self.latest = row
+
+
 class _LiveTwin:
     """The twin, its core and its references, built at the first sample."""
 
-    def __init__(self, ds: Datasheet, options: ReplayOptions, first: Sample):
+    def __init__(self, ds: Datasheet, options: ReplayOptions, first: Sample, recorder: Recorder):
         v = first.values
         self.reference = CausalReference(t0=first.time, dt=options.timestep_s, cutoff_hz=options.tracking_bandwidth_hz)
         self.reference.push(first.time, v["slew_angle"], v["luff_angle"], v["cable_length"],
@@ -172,11 +239,12 @@ class _LiveTwin:
             pressures = {c: v[c] for c in PRESSURE_SAMPLE_COLUMNS if math.isfinite(v.get(c, math.nan))}
             slew, luff = open_drives(ds, self.twin.model, options, luff0, first.time, pressures=pressures)
             self.core = SteppingCore(self.twin, slew, luff, self.reference, t0=first.time)
+            self.rows = _TwinRows(ds, self.core, recorder)
+            self.core.observers.append(self.rows)
             self.frequencies = SwingFrequencyMap.for_twin(ds, self.twin.model, luff0, options)
         except BaseException:
             self.twin.close()
             raise
-        self._ds = ds
         self._first = first
 
     def advance(self, sample: Sample) -> Frames:
@@ -185,17 +253,6 @@ class _LiveTwin:
             v = sample.values
             self.reference.push(sample.time, v["slew_angle"], v["luff_angle"], v["cable_length"])
         return self.core.advance((sample.time,))
-
-    def rows(self, frames: Frames) -> dict[str, float]:
-        """The simulated log's row of the last frame, with the swing."""
-        core = self.core
-        cols = simulated_columns(self._ds, frames.columns, slew_hydraulic=core.slew.hydraulic,
-                                 luff_hydraulic=core.luff.hydraulic)
-        row = {"time": float(frames.time[-1]), **{k: float(v[-1]) for k, v in cols.items()}}
-        tangential, radial = swing_components(self.twin.model, row["slew_angle"], row["luff_angle"],
-                                              row["grab_x"], row["grab_y"])
-        row["swing_tangential"], row["swing_radial"] = float(tangential), float(radial)
-        return row
 
     def close(self) -> None:
         try:
@@ -215,6 +272,10 @@ class LiveSummary:
     stale_periods: int
     backend: str
     hydraulics: str
+    # Datagrams received but never taken: dropped while the backlog was full,
+    # and still waiting when the twin was stopped.
+    overflowed: int = 0
+    unprocessed: int = 0
 
     def as_dict(self) -> dict:
         return {
@@ -223,6 +284,7 @@ class LiveSummary:
             "lateness_max_s": self.lateness_s["max"], "real_time_factor": self.real_time_factor,
             "simulated_s": self.simulated_s, "wall_s": self.wall_s, "stale_periods": self.stale_periods,
             "backend": self.backend, "hydraulics": self.hydraulics,
+            "overflowed": self.overflowed, "unprocessed": self.unprocessed,
         }
 
 
@@ -232,13 +294,16 @@ def run_live(ds: Datasheet, options: LiveOptions, *, stop: threading.Event | Non
     ``ready(address)`` is called once the socket listens."""
     stop = stop or threading.Event()
     clock = _Clock()
-    receiver = _Receiver(options.listen, clock)
+    recorder = Recorder(options.out_dir)  # first: it refuses a directory that holds a recording
+    try:
+        receiver = _Receiver(options.listen, clock)
+    except BaseException:
+        recorder.close()
+        raise
     publisher = socket.socket(socket.AF_INET, socket.SOCK_DGRAM) if options.publish else None
-    recorder = Recorder(options.out_dir)
     gate = StreamGate()
     lateness = _Lateness()
     live: _LiveTwin | None = None
-    last_row: dict[str, float] = {}
     stepping_s = 0.0
     overruns = 0
     stale_periods = 0
@@ -265,8 +330,8 @@ def run_live(ds: Datasheet, options: LiveOptions, *, stop: threading.Event | Non
                 if sample is not None:
                     t_start = clock.now()
                     if live is None:
-                        live = _LiveTwin(ds, options.twin, sample)
-                    frames = live.advance(sample)
+                        live = _LiveTwin(ds, options.twin, sample, recorder)
+                    live.advance(sample)  # its observer records the simulated rows
                     done = clock.now()
                     stepping_s += done - t_start
                     late = done - arrival
@@ -274,9 +339,7 @@ def run_live(ds: Datasheet, options: LiveOptions, *, stop: threading.Event | Non
                     if previous is not None and previous[1] > sample.time - previous[0]:
                         overruns += 1
                     previous = (sample.time, late)
-                    last_row = live.rows(frames)
                     recorder.append_sample(sample)
-                    recorder.append("twin", last_row)
                     recorder.append_timing(sample.seq, sample.time, arrival, done)
                     last_accept_wall = done
                     stale = False
@@ -289,7 +352,8 @@ def run_live(ds: Datasheet, options: LiveOptions, *, stop: threading.Event | Non
                     live.core.check()  # a diverged twin stops here, not its recording
                 if publisher is not None:
                     status = "starting" if live is None else ("stale" if stale else "ok")
-                    result = _result(result_seq, status, live, last_row, lateness.recent_p99(now), gate)
+                    row = {} if live is None else live.rows.latest
+                    result = _result(result_seq, status, live, row, lateness.recent_p99(now), gate)
                     publisher.sendto(encode_result(result), options.publish)
                     result_seq += 1
                 next_publish = max(next_publish + period, now)
@@ -300,7 +364,7 @@ def run_live(ds: Datasheet, options: LiveOptions, *, stop: threading.Event | Non
             counters=gate.counts(), overruns=overruns, lateness_s=lateness.summary(),
             real_time_factor=stepping_s / simulated if simulated > 0 else math.nan, simulated_s=simulated,
             wall_s=wall, stale_periods=stale_periods, backend=options.twin.backend,
-            hydraulics=options.twin.hydraulics,
+            hydraulics=options.twin.hydraulics, overflowed=receiver.overflowed, unprocessed=receiver.backlog,
         )
         try:
             recorder.close(summary.as_dict())

@@ -37,7 +37,7 @@ def swing_components(model: MechanicalModel, slew_rad, luff_rad, grab_x, grab_y)
     boom's vertical plane, positive towards increasing slew angle; radial
     along the boom, positive away from the slew axis."""
     slew, luff = np.asarray(slew_rad, dtype=float), np.asarray(luff_rad, dtype=float)
-    radius, _ = tip_position_m(model, luff)
+    radius = np.array([tip_position_m(model, angle)[0] for angle in np.atleast_1d(luff).tolist()]).reshape(luff.shape)
     c, s = np.cos(slew), np.sin(slew)
     dx, dy = np.asarray(grab_x) - radius * c, np.asarray(grab_y) - radius * s
     return -s * dx + c * dy, c * dx + s * dy
