@@ -1,44 +1,41 @@
-"""The ``grabtwin`` command line.
+"""The ``grabtwin`` command line: a thin layer over the Python API
+(``import grabtwin``; grabtwin.calibrate.api, grabtwin.validation.api, ...).
 
-Exit status: 0 success, 1 the run failed (a simulation diverged, a check
-failed), 2 bad input (a one-line message on stderr naming the file, the field
-and the problem; no traceback).
+Exit status: 0 success, 1 the run failed (a simulation diverged, an FMU
+failed, a check failed, or an unexpected error), 2 bad input (a one-line
+message on stderr naming the file, the field and the problem). Every error
+is one line on stderr; ``--debug`` (before or after the command name) adds
+the traceback.
+
+The helpers the commands share (exit codes, BadInput, argument types, the
+replay options) are in grabtwin.cli_args, which the command modules of the
+subsystems import; this module imports them to register their commands.
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+import traceback
 from pathlib import Path
 
-from grabtwin.backends.base import SimulationDiverged
+from grabtwin.cli_args import (
+    EXIT_BAD_INPUT,
+    EXIT_FAILED,
+    EXIT_OK,
+    BadInput,
+    add_replay_arguments,
+    positive_float,
+    positive_int,
+    replay_options,
+)
 
-EXIT_FAILED = 1
-EXIT_BAD_INPUT = 2
+__all__ = ["EXIT_BAD_INPUT", "EXIT_FAILED", "EXIT_OK", "BadInput", "build_parser", "main"]
 
+# The names the command modules imported from here before grabtwin.cli_args.
+_positive_float, _positive_int = positive_float, positive_int
 
-class BadInput(Exception):
-    """An input problem the user must fix; its message is the whole story."""
-
-
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not value > 0.0:
-        raise argparse.ArgumentTypeError(f"must be > 0 (got {text})")
-    return value
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1 (got {text})")
-    return value
+DEBUG_HELP = "on an error, print its traceback too (to report a bug)"
 
 
 def _load_datasheet(path: str):
@@ -62,44 +59,17 @@ def cmd_urdf(args) -> int:
     path = write_urdf(model, args.out)
     print(f"wrote {path} ({model.segments} rope segment{'s' * (model.segments > 1)}, "
           f"cable {model.cable_length_m:g} m)")
-    return 0
-
-
-def replay_options(args):
-    """ReplayOptions from the options every simulating command shares."""
-    from grabtwin.model.parameters import ModelOptions
-    from grabtwin.twin.drives import FmuMappings
-    from grabtwin.twin.replay import ReplayOptions
-
-    return ReplayOptions(
-        backend=getattr(args, "backend", "pybullet"), model=ModelOptions(segments=args.segments),
-        hydraulics=args.hydraulics, fmus=FmuMappings(slew=args.slew_mapping, luff=args.luff_mapping),
-        reference=getattr(args, "reference", "zero-phase"),
-    )
-
-
-def add_replay_arguments(p: argparse.ArgumentParser, *, backend: bool = True) -> None:
-    if backend:
-        p.add_argument("--backend", choices=("pybullet", "mujoco"), default="pybullet",
-                       help="physics engine (default pybullet)")
-    p.add_argument("--hydraulics", choices=("none", "slew", "full"), default="none",
-                   help="drives simulated as FMUs: none (ideal drives, pressure equivalents), slew, "
-                        "or full (slew and luff) (default none)")
-    p.add_argument("--slew-mapping", type=Path, default=None, metavar="FILE.toml",
-                   help="FMU mapping for the slew drive (default: grabtwin's own FMU)")
-    p.add_argument("--luff-mapping", type=Path, default=None, metavar="FILE.toml",
-                   help="FMU mapping for the luff drive (default: grabtwin's own FMU)")
-    p.add_argument("--segments", type=_positive_int, default=None, metavar="N",
-                   help="rope segments (default: one per 12.5 m of rope, see README)")
+    return EXIT_OK
 
 
 def cmd_simulate(args) -> int:
     from grabtwin.io.machine_log import write_log
     from grabtwin.twin.replay import replay
 
+    options = replay_options(args)  # bad options fail before the files are read
     ds = _load_datasheet(args.datasheet)
     log = _load_log(args.log)
-    result = replay(ds, log, replay_options(args))
+    result = replay(ds, log, options)
     comments = (
         f"simulated by grabtwin ({result.backend}, dt {result.timestep_s * 1e3:g} ms, "
         f"{result.segments} rope segment{'s' * (result.segments > 1)}, hydraulics {args.hydraulics})",
@@ -110,7 +80,7 @@ def cmd_simulate(args) -> int:
     print(f"wrote {args.out}: {len(result.columns['time'])} samples, "
           f"{result.simulated_time_s:.1f} s simulated in {result.wall_time_s:.2f} s "
           f"(real-time factor {result.real_time_factor:.4f}, {result.backend})")
-    return 0
+    return EXIT_OK
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -118,16 +88,17 @@ def build_parser() -> argparse.ArgumentParser:
         prog="grabtwin",
         description="Digital twin of a diaphragm-wall hydraulic grab.",
     )
+    parser.add_argument("--debug", action="store_true", help=DEBUG_HELP)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     p = sub.add_parser("urdf", help="write the machine model as a URDF file",
                        description="Build the machine model from a datasheet at one cable length "
                                    "and write it as URDF (loadable by PyBullet, MuJoCo and URDF viewers).")
     p.add_argument("datasheet", help="machine datasheet (TOML)")
-    p.add_argument("--cable-length", type=_positive_float, required=True, metavar="M",
+    p.add_argument("--cable-length", type=positive_float, required=True, metavar="M",
                    help="free rope length, sheave to grab [m]")
     p.add_argument("--out", type=Path, required=True, metavar="FILE.urdf")
-    p.add_argument("--segments", type=_positive_int, default=None, metavar="N",
+    p.add_argument("--segments", type=positive_int, default=None, metavar="N",
                    help="rope segments (default: one per 12.5 m of rope, see README)")
     p.set_defaults(func=cmd_urdf)
 
@@ -156,29 +127,67 @@ def build_parser() -> argparse.ArgumentParser:
     validation_commands.register(sub)
     live_command.register(sub)
     stream_command.register(sub)
+    # --debug also after the command name (grabtwin calibrate ... --debug); a
+    # suppressed default leaves the global one in place when it is not given.
+    for command_parser in sub.choices.values():
+        command_parser.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help=DEBUG_HELP)
     return parser
 
 
+def _first_line(exc: BaseException) -> str:
+    lines = str(exc).splitlines()
+    return lines[0] if lines else type(exc).__name__
+
+
+def _os_error_text(exc: OSError) -> str:
+    """'FILE: problem' of an OSError; its message when it was raised with
+    only a message (no filename, no strerror)."""
+    if exc.filename is None or exc.strerror is None:
+        return _first_line(exc)
+    return f"{exc.filename}: {exc.strerror}"
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Run one ``grabtwin`` command; returns its exit status.
+
+    Bad input: one line on stderr, exit 2; a failed run: one line, exit 1;
+    any other exception is a bug or an environment problem: one line naming
+    it, exit 1, its traceback only with --debug.
+    """
+    from grabtwin.backends.base import SimulationDiverged
     from grabtwin.fmu_bridge import FmuError
     from grabtwin.io.datasheet import DatasheetError
     from grabtwin.io.machine_log import LogError
 
     parser = build_parser()
     args = parser.parse_args(argv)
+    where = f"grabtwin {args.command}"
+
+    def debug_traceback() -> None:
+        if args.debug:
+            traceback.print_exc(file=sys.stderr)
+
     try:
         return args.func(args)
     except (DatasheetError, LogError, BadInput, ValueError) as exc:
         # One line: the first problem; a file with several says how many more.
+        debug_traceback()
         lines = str(exc).splitlines() or [type(exc).__name__]
         more = f" (and {len(lines) - 1} more problems)" if len(lines) > 1 else ""
-        print(f"grabtwin {args.command}: error: {lines[0]}{more}", file=sys.stderr)
+        print(f"{where}: error: {lines[0]}{more}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except (FileNotFoundError, IsADirectoryError, PermissionError) as exc:
-        print(f"grabtwin {args.command}: error: {exc.filename}: {exc.strerror}", file=sys.stderr)
+    except (FileNotFoundError, IsADirectoryError, NotADirectoryError, PermissionError) as exc:
+        debug_traceback()
+        print(f"{where}: error: {_os_error_text(exc)}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except (SimulationDiverged, FmuError) as exc:
-        print(f"grabtwin {args.command}: failed: {str(exc).splitlines()[0]}", file=sys.stderr)
+        debug_traceback()
+        print(f"{where}: failed: {_first_line(exc)}", file=sys.stderr)
+        return EXIT_FAILED
+    except Exception as exc:  # the catch-all: never a bare traceback without --debug
+        debug_traceback()
+        hint = "" if args.debug else " (rerun with --debug for the traceback)"
+        print(f"{where}: failed: unexpected {type(exc).__name__}: {_first_line(exc)}{hint}", file=sys.stderr)
         return EXIT_FAILED
 
 

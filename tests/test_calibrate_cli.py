@@ -1,9 +1,10 @@
-"""``grabtwin calibrate``: bad input, outputs, resume, changed inputs.
+"""``grabtwin calibrate``: bad input, outputs, resume, changed inputs, failures.
 
 The calibrations here are real (MuJoCo replays of sample-01) but tiny: one
 factor, a 3-point design and 2 refinement evaluations, run in this process
-(--workers 1), ~6 replays of ~0.5 s each. What they check is the command,
-not the quality of the fit (tests/test_calibrate_acceptance.py does that).
+(--workers 1), ~6 replays of a fraction of a second each. What they check is the command,
+not the quality of the fit (tests/test_calibrate_acceptance.py does that);
+the Python function under it is tested in tests/test_api.py.
 """
 
 from __future__ import annotations
@@ -141,3 +142,61 @@ def test_help():
     with pytest.raises(SystemExit) as exc:
         main(["calibrate", "--help"])
     assert exc.value.code == 0
+
+
+def test_an_unexpected_error_is_one_line_exit_1_and_debug_shows_the_traceback(monkeypatch, tmp_path, capsys):
+    from grabtwin.calibrate.objective import ReplayObjective
+
+    def broken(self):
+        raise RuntimeError("the spectra went missing")
+
+    monkeypatch.setattr(ReplayObjective, "recorded", broken)
+    args = ["calibrate", DS, LOG, "--out", str(tmp_path / "cal"), *TINY]
+    assert main(args) == 1
+    err = capsys.readouterr().err
+    assert [l for l in err.splitlines() if l.strip()] == [
+        "grabtwin calibrate: failed: unexpected RuntimeError: the spectra went missing "
+        "(rerun with --debug for the traceback)"]
+    assert main([*args, "--debug"]) == 1
+    err = capsys.readouterr().err
+    assert "Traceback (most recent call last):" in err and "in broken" in err
+    assert err.rstrip().splitlines()[-1] == "grabtwin calibrate: failed: unexpected RuntimeError: the spectra went missing"
+
+
+def test_every_run_failing_is_exit_1_and_an_interrupt_is_130(monkeypatch, tmp_path, capsys, factor_file):
+    import grabtwin.calibrate.calibration as calibration
+
+    args = ["calibrate", DS, LOG, "--out", str(tmp_path / "cal"), "--factors", factor_file, *TINY]
+
+    def all_failed(*a, **k):
+        raise calibration.CalibrationError("runs.sqlite: all 4 evaluations failed; first error: boom")
+
+    monkeypatch.setattr(calibration, "run_calibration", all_failed)
+    assert main(args) == 1
+    assert capsys.readouterr().err.strip().splitlines()[-1] == (
+        "grabtwin calibrate: failed: runs.sqlite: all 4 evaluations failed; first error: boom")
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(calibration, "run_calibration", interrupted)
+    assert main(args) == 130
+    assert capsys.readouterr().err.strip().splitlines()[-1] == (
+        f"grabtwin calibrate: interrupted; {tmp_path / 'cal' / 'runs.sqlite'} keeps the finished runs, "
+        "rerun the same command to resume")
+
+
+def test_the_main_jobs_design_is_what_the_command_text_says():
+    """grabtwin/calibrate/command.py: 3 of the 10 default factors with ideal
+    drives, so 1 + 30 design + at most 30 refinement replays."""
+    from grabtwin.calibrate.api import DEFAULT_REFINE_PER_FACTOR, DEFAULT_RUNS_PER_FACTOR, REFINE_STARTS
+    from grabtwin.calibrate.api import resolve_factors
+    from grabtwin.calibrate.main_job import sample_files
+
+    ds_path, _ = sample_files()
+    factors, dropped = resolve_factors(load_datasheet(ds_path), None, "none", None)
+    assert (len(factors), len(dropped)) == (3, 7)
+    assert DEFAULT_RUNS_PER_FACTOR * len(factors) == 30 == DEFAULT_REFINE_PER_FACTOR * len(factors)
+    assert REFINE_STARTS == 2
+    text = (SAMPLE_DIR.parents[1] / "calibrate" / "command.py").read_text()
+    assert "3 default factors" in text and "1 initial + 30 design" in text and "at most 30 refinement" in text

@@ -69,3 +69,109 @@ def test_bad_datasheet_names_file_and_key(tmp_path):
 def test_help(command):
     proc = run_cli(command, "--help")
     assert proc.returncode == 0 and "usage: grabtwin " + command in proc.stdout
+
+
+# --- the contract's catch-all and its --debug --------------------------------------
+def _stderr_lines(capsys):
+    err = capsys.readouterr().err
+    return err, [l for l in err.splitlines() if l.strip()]
+
+
+def _break_write_urdf(monkeypatch):
+    import grabtwin.model.urdf
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("boom\nsecond line of the message")
+
+    monkeypatch.setattr(grabtwin.model.urdf, "write_urdf", broken)
+
+
+def test_an_unexpected_exception_is_one_line_and_exit_1(monkeypatch, tmp_path, capsys):
+    _break_write_urdf(monkeypatch)
+    rc = main(["urdf", DS, "--cable-length", "5", "--out", str(tmp_path / "x.urdf")])
+    err, lines = _stderr_lines(capsys)
+    assert rc == 1
+    assert lines == ["grabtwin urdf: failed: unexpected RuntimeError: boom (rerun with --debug for the traceback)"]
+    assert "Traceback" not in err
+
+
+@pytest.mark.parametrize("where", ["before the command", "after the command"])
+def test_debug_adds_the_traceback(where, monkeypatch, tmp_path, capsys):
+    _break_write_urdf(monkeypatch)
+    args = ["urdf", DS, "--cable-length", "5", "--out", str(tmp_path / "x.urdf")]
+    rc = main(["--debug", *args] if where == "before the command" else [*args, "--debug"])
+    err, lines = _stderr_lines(capsys)
+    assert rc == 1
+    assert lines[0] == "Traceback (most recent call last):"
+    assert "in cmd_urdf" in err and "RuntimeError: boom" in err
+    assert lines[-1] == "grabtwin urdf: failed: unexpected RuntimeError: boom"
+
+
+def test_debug_keeps_the_exit_code_of_bad_input(tmp_path, capsys):
+    rc = main(["--debug", "urdf", DS, "--cable-length", "500", "--out", str(tmp_path / "x.urdf")])
+    err, lines = _stderr_lines(capsys)
+    assert rc == 2 and "Traceback" in err
+    assert lines[-1].startswith("grabtwin urdf: error:") and "length_max_m" in lines[-1]
+
+
+def test_a_missing_parquet_log_is_named(tmp_path, capsys):
+    missing = tmp_path / "missing.parquet"
+    rc = main(["simulate", DS, str(missing), "--out", str(tmp_path / "x.csv")])
+    _, lines = _stderr_lines(capsys)
+    assert rc == 2 and len(lines) == 1
+    assert lines[0].startswith(f"grabtwin simulate: error: {missing}: no such file")
+    assert "None" not in lines[0]
+
+
+def test_a_file_error_raised_with_only_a_message_prints_the_message(monkeypatch, tmp_path, capsys):
+    """FileNotFoundError("...") has no filename and no strerror: the line is
+    its message, never 'None: None'."""
+    import grabtwin.io.machine_log
+
+    def missing(path, **kwargs):
+        raise FileNotFoundError(f"{path}: no such file")
+
+    monkeypatch.setattr(grabtwin.io.machine_log, "read_log", missing)
+    rc = main(["simulate", DS, "elsewhere.parquet", "--out", str(tmp_path / "x.csv")])
+    _, lines = _stderr_lines(capsys)
+    assert rc == 2
+    assert lines == ["grabtwin simulate: error: elsewhere.parquet: no such file"]
+
+
+@pytest.mark.parametrize("command", ["simulate", "calibrate", "compare", "live"])
+@pytest.mark.parametrize("hydraulics, option, drive", [
+    ("none", "--slew-mapping", "slew"),
+    ("none", "--luff-mapping", "luff"),
+    ("slew", "--luff-mapping", "luff"),
+])
+def test_a_mapping_for_a_drive_the_hydraulics_do_not_use_is_bad_input(command, hydraulics, option, drive,
+                                                                     tmp_path, capsys):
+    mapping = tmp_path / "supplier.toml"
+    mapping.write_text("[fmu]\nbuiltin = 'slew_drive'\n")
+    args = {"simulate": [DS, LOG, "--out", str(tmp_path / "x.csv")],
+            "calibrate": [DS, LOG, "--out", str(tmp_path / "cal")],
+            "compare": [DS, LOG, "--out", str(tmp_path / "cmp")],
+            "live": [DS, "--listen", "127.0.0.1:0", "--out", str(tmp_path / "live"), "--duration", "1"]}[command]
+    rc = main([command, *args, "--hydraulics", hydraulics, option, str(mapping)])
+    err, lines = _stderr_lines(capsys)
+    assert rc == 2, err
+    needed = "slew or full" if drive == "slew" else "full"
+    assert lines == [f"grabtwin {command}: error: {option} {mapping}: --hydraulics {hydraulics} does not simulate "
+                     f"the {drive} drive as an FMU (it is an ideal drive), so the mapping would be ignored; "
+                     f"use --hydraulics {needed}, or leave {option} out"]
+    assert not any(p.exists() for p in (tmp_path / "x.csv", tmp_path / "cal", tmp_path / "cmp", tmp_path / "live"))
+
+
+@pytest.mark.parametrize("hydraulics, slew, luff", [
+    ("none", False, False), ("slew", True, False), ("full", True, True), ("full", False, True),
+])
+def test_mappings_the_hydraulics_use_are_accepted(hydraulics, slew, luff):
+    import argparse
+
+    from grabtwin.cli_args import check_mapping_arguments, replay_options
+
+    args = argparse.Namespace(hydraulics=hydraulics, slew_mapping="s.toml" if slew else None,
+                              luff_mapping="l.toml" if luff else None, segments=None)
+    check_mapping_arguments(args)
+    options = replay_options(args)
+    assert (options.fmus.slew is not None, options.fmus.luff is not None) == (slew, luff)

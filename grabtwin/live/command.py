@@ -8,7 +8,8 @@ from pathlib import Path
 
 
 def register(sub) -> None:
-    from grabtwin.cli import _positive_float, add_replay_arguments
+    from grabtwin.cli_args import add_replay_arguments
+    from grabtwin.cli_args import positive_float as _positive_float
     from grabtwin.live.protocol import parse_address
 
     p = sub.add_parser(
@@ -34,7 +35,8 @@ def register(sub) -> None:
 
 
 def cmd_live(args) -> int:
-    from grabtwin.cli import _load_datasheet, replay_options
+    from grabtwin.cli_args import replay_options
+    from grabtwin.io.datasheet import load_datasheet as _load_datasheet
     from grabtwin.live.runtime import LiveOptions, run_live
 
     ds = _load_datasheet(args.datasheet)

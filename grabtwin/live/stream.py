@@ -345,7 +345,7 @@ def _speed(text: str) -> float:
 
 
 def cmd_stream(args) -> int:
-    from grabtwin.cli import EXIT_FAILED, BadInput
+    from grabtwin.cli_args import EXIT_FAILED, BadInput
     from grabtwin.io.machine_log import read_log
 
     stop = threading.Event()
@@ -395,7 +395,7 @@ def register(subparsers) -> None:
 def main(argv: list[str] | None = None) -> int:
     """``grabtwin stream`` on its own (argv without the command name), with
     grabtwin.cli's exit codes and one-line errors."""
-    from grabtwin.cli import EXIT_BAD_INPUT, BadInput
+    from grabtwin.cli_args import EXIT_BAD_INPUT, BadInput
     from grabtwin.io.machine_log import LogError
 
     parser = argparse.ArgumentParser(prog="grabtwin")

@@ -1,11 +1,13 @@
-"""CLI commands of this subsystem (registered by grabtwin.cli):
+"""CLI commands of this subsystem (registered by grabtwin.cli), thin layers
+over grabtwin.validation.api:
 
 * ``grabtwin compare DATASHEET LOG --out DIR``: the log replayed on both
-  engines, their oscillation components compared (grabtwin.validation.compare).
+  engines, their oscillation components compared (``compare``, over
+  grabtwin.validation.compare).
 * ``grabtwin validate [--out DIR]``: the validation suite against closed
-  forms (grabtwin.validation.cases).
+  forms (``validate``, over grabtwin.validation.suite and .cases).
 
-Exit status as grabtwin.cli: 0 passed, 1 a check failed, 2 bad input.
+Exit status as grabtwin.cli_args: 0 passed, 1 a check failed, 2 bad input.
 """
 
 from __future__ import annotations
@@ -14,8 +16,8 @@ import argparse
 import math
 from pathlib import Path
 
-EXIT_OK = 0
-EXIT_FAILED = 1
+from grabtwin.cli_args import EXIT_FAILED, EXIT_OK, add_replay_arguments
+
 DEFAULT_REPORT_DIR = Path("validation-report")
 
 
@@ -30,42 +32,37 @@ def _tolerance(text: str) -> float:
 
 
 def cmd_compare(args) -> int:
-    from grabtwin.cli import replay_options
-    from grabtwin.io.datasheet import load_datasheet
-    from grabtwin.io.machine_log import read_log
-    from grabtwin.validation.compare import format_table, run_compare, write_outputs
+    from grabtwin.validation.api import compare
 
-    ds = load_datasheet(args.datasheet)
-    log = read_log(args.log)
-    run = run_compare(ds, log, replay_options(args), tolerance=args.tolerance)
+    run = compare(args.datasheet, args.log, args.out, hydraulics=args.hydraulics, slew_mapping=args.slew_mapping,
+                  luff_mapping=args.luff_mapping, segments=args.segments, tolerance=args.tolerance,
+                  option_style="cli")
     cmp = run.comparison
-    json_path, png_path = write_outputs(run, args.out, datasheet=str(args.datasheet), log=str(args.log))
     print(f"free segment of the recording: {cmp.segment_s[0]:.2f}-{cmp.segment_s[1]:.2f} s; "
           f"hydraulics {cmp.hydraulics}; deviation = f_{cmp.backends[1]} / f_{cmp.backends[0]} - 1")
-    print(format_table(cmp))
-    print(f"wrote {json_path} and {png_path}")
-    if cmp.passed:
-        print(f"compare: passed (largest frequency deviation {cmp.max_frequency_deviation:.2e}, "
+    print(run.table())
+    print(f"wrote {run.json_path} and {run.plot_path}")
+    if run.passed:
+        print(f"compare: passed (largest frequency deviation {run.max_frequency_deviation:.2e}, "
               f"tolerance {cmp.tolerance:g})")
         return EXIT_OK
-    for line in cmp.failures:
+    for line in run.failures:
         print(f"compare: FAILED: {line}")
     return EXIT_FAILED
 
 
 def cmd_validate(args) -> int:
-    from grabtwin.validation.suite import format_table, run_suite, write_report
+    from grabtwin.validation.api import validate
 
     def progress(result) -> None:
         verdict = "passed" if result.passed else ("FAILED to run" if result.error else "FAILED")
         print(f"{result.case.name}: {len(result.rows)} checks {verdict} ({result.wall_time_s:.1f} s)", flush=True)
 
-    result = run_suite(args.case or None, progress=progress)
-    print(format_table(result))
-    json_path, md_path = write_report(result, args.out)
-    print(f"wrote {json_path} and {md_path}")
+    result = validate(args.out, cases=args.case or None, progress=progress)
+    print(result.table())
+    print(f"wrote {result.json_path} and {result.markdown_path}")
     if result.passed:
-        print(f"validate: all {len(result.rows)} checks passed ({result.wall_time_s:.1f} s)")
+        print(f"validate: all {len(result.rows)} checks passed ({result.suite.wall_time_s:.1f} s)")
         return EXIT_OK
     for c in result.errors:
         print(f"validate: FAILED: {c.case.name}: the run did not finish: {c.error}")
@@ -78,7 +75,6 @@ def cmd_validate(args) -> int:
 
 def register(subparsers) -> None:
     """Add this subsystem's commands to the ``grabtwin`` parser."""
-    from grabtwin.cli import add_replay_arguments
     from grabtwin.validation.cases import CASE_NAMES
 
     p = subparsers.add_parser(
