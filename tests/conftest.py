@@ -1,9 +1,21 @@
 """Shared fixtures: the bundled samples and their replays, computed once per
-test session (a replay takes about a second per backend)."""
+test session (a replay takes about a second per backend).
+
+The suite builds its FMUs, the C stepping loop and the bridge's exchange
+function into a cache of its own, a fresh temporary directory set as
+``$GRABTWIN_CACHE_DIR`` before any test module is imported (pytest_configure
+runs before collection; grabtwin.fmus.build.default_cache_dir reads the
+variable at each call, nothing reads it at import). Subprocesses the tests
+start (``grabtwin calibrate`` killed and resumed, the calibration's workers)
+inherit it through os.environ. Nothing is written to ~/.cache.
+"""
 
 from __future__ import annotations
 
 import functools
+import os
+import shutil
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +26,27 @@ from grabtwin.io.machine_log import read_log
 
 SAMPLE_DIR = Path(__file__).resolve().parents[1] / "grabtwin" / "data" / "sample"
 SAMPLES = ("sample-01-slew90-L05", "sample-02-slew90-L12", "sample-03-luff-slew-L08")
+
+_CACHE_ENV = "GRABTWIN_CACHE_DIR"
+_saved_cache_env: list[str | None] = []
+
+
+def pytest_configure(config):
+    _saved_cache_env.append(os.environ.get(_CACHE_ENV))
+    config._grabtwin_cache_dir = tempfile.mkdtemp(prefix="grabtwin-test-cache-")
+    os.environ[_CACHE_ENV] = config._grabtwin_cache_dir
+
+
+def pytest_unconfigure(config):
+    cache = getattr(config, "_grabtwin_cache_dir", None)
+    if cache is None:
+        return
+    previous = _saved_cache_env.pop() if _saved_cache_env else None
+    if previous is None:
+        os.environ.pop(_CACHE_ENV, None)
+    else:
+        os.environ[_CACHE_ENV] = previous
+    shutil.rmtree(cache, ignore_errors=True)
 
 
 @functools.cache

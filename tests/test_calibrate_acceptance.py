@@ -3,7 +3,9 @@
 1. On each sample log, calibration lifts the FID from the ballpark's
    0.85-0.91 to >= 0.97 (both printed).
 2. Calibrated on sample-01 (5 m of rope), the twin predicts the swing
-   frequency of sample-02 (12 m) and sample-03 (8 m) within 1 %.
+   frequency of sample-02 (12 m) and sample-03 (8 m) within 1 % (the
+   issue's figure; held here to the 0.5 % the README states, measured
+   <= 0.19 %).
 3. Killed mid-design (SIGKILL) and run again, ``grabtwin calibrate`` ends with
    the result of an uninterrupted run and executes no run twice.
 
@@ -74,7 +76,21 @@ log_scale = true
 """
 DESIGN = {"design": "lhs", "runs": 8, "seed": 0, "refine_evaluations": 10, "refine_starts": 2}
 FID_MIN = 0.97
-PREDICTION_TOLERANCE = 0.01
+# The README's figures (measured with this design, MuJoCo, 2 workers; the
+# design and refinement are deterministic): initial FID of the ballpark
+# datasheet and calibrated FID per sample.
+INITIAL_FID = {"sample-01-slew90-L05": 0.8497, "sample-02-slew90-L12": 0.8965, "sample-03-luff-slew-L08": 0.8800}
+CALIBRATED_FID = {"sample-01-slew90-L05": 0.9809, "sample-02-slew90-L12": 0.9722,
+                  "sample-03-luff-slew-L08": 0.9842}
+# Tangential swing predicted at 12 m and 8 m: measured +0.19 % (slew_dp,
+# 12 m) at most; bound 0.5 %, the README's figure (2.6x).
+PREDICTION_TOLERANCE = 0.005
+# The radial components' offset from the recording changes with the cable
+# length by at most 0.58 % (luff_piston, 12 m: -1.33 % against -1.91 % at
+# 5 m); bound 1 % (1.7x).
+RADIAL_OFFSET_DRIFT = 0.01
+# The ballpark is 4-7 % off at 12 m and 8 m.
+BALLPARK_OFF = 0.03
 
 
 @pytest.fixture(scope="module")
@@ -101,7 +117,9 @@ def test_calibration_reaches_fid_097_on_each_sample(calibrations, name):
           f"({outcome.runs_done} runs, {outcome.runs_failed} failed) at "
           + ", ".join(f"{k} = {v:.4g}" for k, v in outcome.best_parameters.items()))
     assert outcome.initial_fid < 0.92  # the ballpark is several % off: there is something to calibrate
+    assert outcome.initial_fid == pytest.approx(INITIAL_FID[name], abs=5e-4)
     assert outcome.best_fid >= FID_MIN
+    assert outcome.best_fid == pytest.approx(CALIBRATED_FID[name], abs=5e-4)
     assert outcome.runs_failed == 0
 
 
@@ -117,13 +135,14 @@ def _main_components(doc):
 @pytest.mark.parametrize("target", ["sample-02-slew90-L12", "sample-03-luff-slew-L08"])
 def test_calibrated_on_5m_predicts_the_swing_at_another_cable_length(calibrations, target):
     """The swing a slew excites is tangential: slew_dp (the issue's figure) and
-    grab_tangential must be predicted within 1 %.
+    grab_tangential must be predicted within 0.5 %.
 
     The radial swing (luff_piston, grab_radial) carries a structural offset:
     the recordings' radial swing is 1.7-1.9 % faster than the tangential one,
     the twin's box-shaped grab swings at the same frequency both ways. What
     a calibration at one length can be held to there is that the offset does
-    not grow with the cable length: within 1 % of the offset at 5 m."""
+    not grow with the cable length: within 1 % of the offset at 5 m
+    (measured -1.91 % / -1.82 % at 5 m, -1.33 .. -1.54 % at 12 m and 8 m)."""
     cal_outcome, cal_objective = calibrations["sample-01-slew90-L05"]
     ds = load_datasheet(DS)
     params = cal_outcome.best_parameters
@@ -141,11 +160,11 @@ def test_calibrated_on_5m_predicts_the_swing_at_another_cable_length(calibration
     for s in ("slew_dp", "grab_tangential"):
         f_real, f_sim = predicted[s]
         assert abs(f_sim / f_real - 1.0) <= PREDICTION_TOLERANCE, s
-        assert abs(ballpark[s][1] / f_real - 1.0) > 3 * PREDICTION_TOLERANCE  # the ballpark could not
+        assert abs(ballpark[s][1] / f_real - 1.0) > BALLPARK_OFF  # the ballpark could not
     for s in ("luff_piston", "grab_radial"):
         offset_here = predicted[s][1] / predicted[s][0] - 1.0
         offset_5m = at_5m[s][1] / at_5m[s][0] - 1.0
-        assert abs(offset_here - offset_5m) <= PREDICTION_TOLERANCE, s
+        assert abs(offset_here - offset_5m) <= RADIAL_OFFSET_DRIFT, s
     assert with_values(ds, params)  # still a valid machine
 
 

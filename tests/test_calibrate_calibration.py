@@ -225,7 +225,9 @@ def test_rerun_of_finished_calibration_executes_nothing(tmp_path, reference):
 
 
 def test_result_does_not_depend_on_the_executor(tmp_path, reference):
-    distributed = pytest.importorskip("distributed")
+    # distributed is in the test extras: missing, this test fails (never skips).
+    import distributed
+
     from grabtwin.calibrate.executors import DaskExecutor
 
     with distributed.LocalCluster(n_workers=1, processes=False, threads_per_worker=2, dashboard_address=None) as cluster:

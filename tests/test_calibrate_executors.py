@@ -107,7 +107,9 @@ def test_worker_that_cannot_load_the_callable_stops_the_map():
 
 
 def test_dask_executor_on_a_local_cluster():
-    distributed = pytest.importorskip("distributed")
+    # distributed is in the test extras: missing, this test fails (never skips).
+    import distributed
+
     with distributed.LocalCluster(
         n_workers=1, processes=False, threads_per_worker=2, dashboard_address=None
     ) as cluster:

@@ -179,3 +179,35 @@ def test_objective_needs_logs():
         ReplayObjective(datasheet(), (), OPTIONS)
     with pytest.raises(TypeError, match="single path"):
         ReplayObjective(datasheet(), LOG_05, OPTIONS)
+
+
+def test_the_keys_an_fmu_reads_come_from_its_mapping_supplier_or_ours(tmp_path):
+    """The calibration's inverse (which keys a replay cannot see) reads each
+    FMU's keys from the mapping in use. The bridge tests' supplier slew FMU
+    maps no leakage, relief, rated pressure drop or spool time constant: the
+    first two are then read by nothing (the twin's effort loop reads the
+    other two for its gains), with the drive an FMU or not."""
+    from test_fmu_bridge_coupling import SLEW_MAPPING
+
+    from grabtwin.calibrate.objective import fmu_datasheet_keys
+    from grabtwin.fmu_bridge import builtin_mapping_path, load_mapping
+    from grabtwin.twin.drives import FmuMappings
+
+    supplier = tmp_path / "supplier_slew.toml"
+    supplier.write_text(SLEW_MAPPING.format(fmu="supplier_slew.fmu", rate_sign="", effort_sign=""), encoding="utf-8")
+    fmus = FmuMappings(slew=supplier)
+    ours = set(load_mapping(builtin_mapping_path("slew_drive")).datasheet_keys)
+    theirs = set(load_mapping(supplier).datasheet_keys)
+    assert fmu_datasheet_keys("slew") == ours and fmu_datasheet_keys("slew", fmus) == theirs
+    assert ours - theirs == {"slew_drive.leakage_m3_s_pa", "slew_drive.relief_pressure_pa",
+                             "slew_drive.valve_rated_dp_pa", "slew_drive.valve_time_constant_s"}
+    luff_only = keys_unused_by("slew")  # ideal luff drive: its FMU-only keys
+    assert all(k.startswith("luff_drive.") for k in luff_only)
+    for hydraulics, luff in (("slew", luff_only), ("full", frozenset())):
+        assert keys_unused_by(hydraulics, fmus) == luff | {"slew_drive.leakage_m3_s_pa",
+                                                           "slew_drive.relief_pressure_pa"}
+        assert keys_unused_by(hydraulics) == luff  # ours reads them all
+    # Ideal drives read no FMU's keys but the pressure equivalents': the same either way.
+    assert keys_unused_by("none", fmus) == keys_unused_by("none")
+    # The default factors hold no leakage or relief: all of them stay with this FMU.
+    assert factors_unused_by(default_factors(datasheet()), "full", fmus) == ()

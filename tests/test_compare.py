@@ -29,9 +29,14 @@ def test_engines_agree_on_every_swing_mode_of_the_samples(name, tmp_path, capsys
     assert {signal for signal, p in swing if p["label"] == "swing mode 1"} == {
         "slew_dp", "luff_piston", "grab_tangential", "grab_radial"}
     for signal, p in swing:
-        # Acceptance 0.5 %. Measured < 1e-5 (the engines integrate the same
-        # model to round-off; the weakest components' estimates differ most).
-        assert abs(p["frequency_deviation"]) < 5e-3, (signal, p)
+        # The engines integrate the same model to round-off, and each grab is
+        # read at its joints' state. Measured on the three samples: swing
+        # modes <= 2.4e-11 (grab_radial mode 2; 1.5e-11 in grab_tangential).
+        assert abs(p["frequency_deviation"]) < 1e-10, (signal, p)
+    # Every matched component, the weak ones included, whose estimates
+    # amplify the round-off: 3.3e-9 .. 1.45e-8 (sample-02) from one run of
+    # the suite to another (the last digits of the engines' arithmetic).
+    assert data["max_frequency_deviation"] < 5e-8
     # Per backend and signal: the components themselves.
     for backend in ("pybullet", "mujoco"):
         assert data["components"][backend]["slew_dp"][0]["frequency_hz"] > 0.0

@@ -122,3 +122,35 @@ def test_lever_arm_sign_follows_geometry(ds):
     assert lever_arm_m(flipped, luff) < 0.0
     with pytest.raises(ValueError, match="does not lengthen"):
         stroke_max_m(flipped)
+
+
+@pytest.mark.parametrize("name", ["slew_drive", "luff_drive"])
+def test_the_parameter_sets_are_read_from_the_fmus_mapping_file(ds, name):
+    """One source of truth: the keys slew_parameters/luff_parameters hand our
+    FMU are the mapping file's `key` parameters, and the mapping's twin
+    values are the rest of the parameter set."""
+    from grabtwin.fmu_bridge import builtin_mapping_path, load_mapping
+    from grabtwin.fmus.parameters import LUFF_DATASHEET_KEYS, SLEW_DATASHEET_KEYS
+
+    mapping = load_mapping(builtin_mapping_path(name))
+    keys = SLEW_DATASHEET_KEYS if name == "slew_drive" else LUFF_DATASHEET_KEYS
+    assert tuple(f"{name}.{k}" for k in keys) == mapping.datasheet_keys
+    declared = set(fmu_parameters(name))
+    assert {p.variable for p in mapping.parameters} == declared
+
+
+def test_the_suite_builds_into_a_temporary_cache_of_its_own():
+    """tests/conftest.py sets GRABTWIN_CACHE_DIR for the session, before any
+    build: nothing lands in ~/.cache, and a subprocess sees the same cache."""
+    import os
+    import subprocess
+    import sys
+
+    from grabtwin.fmus import default_cache_dir
+
+    cache = default_cache_dir()
+    assert cache == Path(os.environ["GRABTWIN_CACHE_DIR"])
+    assert not cache.resolve().is_relative_to(Path.home().resolve() / ".cache")
+    seen = subprocess.run([sys.executable, "-c", "from grabtwin.fmus import default_cache_dir; "
+                           "print(default_cache_dir())"], capture_output=True, text=True, check=True).stdout
+    assert Path(seen.strip()) == cache

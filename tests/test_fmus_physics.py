@@ -148,13 +148,14 @@ def test_slew_hydraulic_natural_frequency(unzipped, ds, efficiency):
     eta = 1 the textbook sqrt(2 beta Dm^2 / (V J)). The mechanical
     efficiency case checks that eta enters the torque (and nothing else).
 
-    Tolerance 0.5 percent, inside the 2 percent the project asks for: with
-    a centred valve and a pressure-independent bulk modulus the model is
-    exactly linear, so the only deviations are the master's symplectic
-    Euler at 1 ms, frequency error (omega_h h)^2 / 24 = 1.5e-5 at 3 Hz, and
-    the zero-crossing interpolation (a few 1e-6 over 15 periods). Missing
-    eta would be 6.6 percent off, a 1 percent error in V, beta or Dm 0.5 to
-    1 percent."""
+    With a centred valve and a pressure-independent bulk modulus the model
+    is exactly linear, so the only deviation is the master's symplectic
+    Euler at 1 ms, 2 asin(omega_h h / 2) / (omega_h h) - 1 = +1.5e-5 at
+    3 Hz, which the expected frequency includes. Measured against it:
+    -1.8e-10 (eta = 1), +7.5e-10 (datasheet eta), the zero-crossing
+    interpolation's; tolerance 3e-9 (4x). Leaving the step's shift out would
+    be 1.3e-5 off, missing eta 6.6 percent, a 1 percent error in V, beta or
+    Dm 0.5 to 1 percent."""
     sd = ds.slew_drive
     eta = 1.0 if efficiency == "one" else sd.mech_efficiency
     dm = displacement_per_rad(ds)
@@ -183,7 +184,9 @@ def test_slew_hydraulic_natural_frequency(unzipped, ds, efficiency):
     assert np.all(np.isfinite(dp))
     # the swing stays clear of the valves, so the linear analysis applies
     assert np.max(np.abs(dp)) < 0.5 * (1.0e7 - sd.tank_pressure_pa)
-    assert zero_crossing_frequency(t, dp) == pytest.approx(f_expected, rel=5e-3)
+    x = 2.0 * math.pi * f_expected * H
+    f_symplectic = f_expected * 2.0 * math.asin(0.5 * x) / x
+    assert zero_crossing_frequency(t, dp) == pytest.approx(f_symplectic, rel=3e-9)
 
 
 @pytest.mark.parametrize("command", [1.0, -1.0])
@@ -368,9 +371,9 @@ def test_luff_holds_load_at_static_pressure(unzipped, ds):
     boom's pivot carries viscous damping of half critical for that mode;
     it acts only on motion, so the static balance is untouched. The loop
     (valve flow per angle error ~1 1/s) settles with a ~1 s time constant;
-    after 12 s the residual transient is ~1e-5 relative, well inside the
-    1 percent tolerance, which leaves room for nothing but a wrong force
-    law or wrong areas (a rod-area slip would be 5 to 40 percent off)."""
+    after 12 s the residual transient is ~1e-5 relative, which leaves room
+    for nothing but a wrong force law or wrong areas (a rod-area slip would
+    be 5 to 40 percent off)."""
     ld, boom, g = ds.luff_drive, ds.boom, ds.machine.gravity_m_s2
     tip_mass = ds.grab.mass_kg
     a_p = math.pi / 4 * ld.piston_diameter_m**2
@@ -410,10 +413,13 @@ def test_luff_holds_load_at_static_pressure(unzipped, ds):
         drive.close()
 
     assert abs(rate) < 1e-4 and abs(spool) < 1e-3, "boom has not settled"
-    assert abs(luff - luff_ref) < math.radians(0.01)
+    # Measured: the boom 1.0e-5 deg off its reference, the piston pressure
+    # +5.5e-6 relative off the static one (the loop's residual transient
+    # after 12 s, ~1e-5 as estimated above); tolerances 3x and 3.6x.
+    assert abs(luff - luff_ref) < math.radians(3e-5)
     f_static = gravity_moment(luff) / lever_arm_m(ds, luff)
     p_static = (f_static / ld.cylinders + p_rod * a_r) / a_p
-    assert p_piston == pytest.approx(p_static, rel=0.01)
+    assert p_piston == pytest.approx(p_static, rel=2e-5)
     assert ld.tank_pressure_pa <= p_rod <= ld.relief_pressure_pa
 
 

@@ -28,12 +28,16 @@ def test_swing_frequency_and_amplitude_match_the_closed_form(backend, cable_leng
                      luff_rad=math.radians(64), swing_rad=(0.02, 0.0), options=UNDAMPED)
     # A straight rope-and-grab deflection excites both swing modes; fit both.
     fund, second = fit_damped_modes(rec.time_s, rec.grab_com_m[:, 1], f_ref)
-    # Acceptance: 0.3 %. Measured: 6e-5 relative (time discretisation of the
-    # 2 ms step and the hold's finite stiffness).
-    assert fund.frequency_hz == pytest.approx(f_ref[0], rel=3e-3)
-    assert second.frequency_hz == pytest.approx(f_ref[1], rel=3e-3)
+    # Measured (both engines alike): mode 1 -5.9e-5 (2 m) .. -4.1e-5 (15 m),
+    # mode 2 -7.9e-5 (2 m), +7.6e-6 (5 m), +5.9e-5 (15 m): the swing's
+    # amplitude (-theta^2 / 16 = -2.5e-5 at 0.02 rad), the 20 Hz hold's
+    # finite stiffness and the 2 ms step. Tolerance 1.5e-4: 1.9x the largest.
+    assert fund.frequency_hz == pytest.approx(f_ref[0], rel=1.5e-4)
+    assert second.frequency_hz == pytest.approx(f_ref[1], rel=1.5e-4)
     # No damping in the model: the engines' integrators must not add any.
-    assert fund.amplitude_ratio(periods / f_ref[0]) >= 0.99
+    # Measured loss over 20 periods 8.6e-5 (2 m) .. 2.0e-5 (15 m), the fit's;
+    # PyBullet's default link damping loses > 10 % (test below).
+    assert fund.amplitude_ratio(periods / f_ref[0]) >= 0.9997
 
 
 def test_closed_form_reduces_to_known_pendulums():

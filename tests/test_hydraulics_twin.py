@@ -59,7 +59,8 @@ def test_pressures_stay_between_tank_and_relief(name, backend):
         assert p.min() >= drive.tank_pressure_pa and p.max() <= drive.relief_pressure_pa, col
     for col in ("slew_angle", "luff_angle"):
         rms = math.degrees(math.sqrt(np.mean((cols[col] - log[col]) ** 2)))
-        assert rms < 0.5, f"{col}: {rms:.3f} deg RMS with the drives as FMUs"
+        # Measured 0.028-0.036 deg (slew), 0.028-0.058 deg (luff, sample-03).
+        assert rms < 0.15, f"{col}: {rms:.4f} deg RMS with the drives as FMUs"
     assert np.all(np.abs(cols["valve_slew"]) <= 1.0) and np.all(np.abs(cols["valve_luff"]) <= 1.0)
 
 
@@ -80,8 +81,12 @@ def test_luff_cylinders_hold_boom_and_grab_at_the_static_pressures(tmp_path):
     tail = slice(-500, None)
     p_rod = sim["p_luff_rod"][tail].mean()
     expected = (force / d.cylinders + p_rod * annulus_area_m2(d)) / piston_area_m2(d)
-    assert sim["p_luff_piston"][tail].mean() == pytest.approx(expected, rel=1e-2)
-    assert np.degrees(np.abs(sim["luff_angle"] - luff)).max() < 0.05
+    # Measured: the piston pressure 7.4e-13 .. 8.4e-13 relative off the
+    # static one (round-off of the 170 bar balance; the last digits vary
+    # between runs of the suite), the boom within 1.4e-10 deg of its
+    # reference all along; tolerances 3.6x.
+    assert sim["p_luff_piston"][tail].mean() == pytest.approx(expected, rel=3e-12)
+    assert np.degrees(np.abs(sim["luff_angle"] - luff)).max() < 5e-10
 
 
 # The bridge tests' supplier mapping, with the supplier's valve sized to pass
@@ -117,7 +122,7 @@ def test_a_supplier_fmu_replaces_ours_through_a_mapping_file(tmp_path_factory, t
     # model, not of the coupling.)
     moving = log.time < 18.0
     rms = math.degrees(math.sqrt(np.mean((cols["slew_angle"][moving] - log["slew_angle"][moving]) ** 2)))
-    assert rms < 0.5
+    assert rms < 0.1  # measured 0.030 deg
 
 
 EXAMPLE_MACHINE = Path(__file__).parent / "fixtures" / "example-machine.toml"
@@ -129,10 +134,10 @@ def test_machine_with_its_oil_column_below_the_tracking_bandwidth_tracks_without
     position loop closed through the valve limit-cycled here (0.4 Hz, 233
     bar standard deviation after the slew); the cascade (tracking PID ->
     effort loop on the load pressure) keeps the drive an effort source, so
-    the slew pressure carries the swing as without hydraulics. Measured:
-    dominant component of p_a - p_b within 0.2 % of the mechanics-only
-    swing, every other one below 5 % of its amplitude, tracking 0.011 deg
-    (slew) and 0.032 deg (luff) RMS."""
+    the slew pressure carries the swing as without hydraulics: the
+    dominant component of p_a - p_b within 1 % of the mechanics-only
+    swing (measured -0.39 %), every other one below 10 % of its amplitude
+    (measured 4.7 %), tracking 0.023 deg (slew) and 0.037 deg (luff) RMS."""
     ds = load_datasheet(EXAMPLE_MACHINE)
     _, log = sample("sample-01-slew90-L05")
     segment = longest_free_segment(log.columns)
@@ -143,7 +148,7 @@ def test_machine_with_its_oil_column_below_the_tracking_bandwidth_tracks_without
     dominant = max(dp, key=lambda c: c.amplitude)
     assert dominant.frequency_hz == pytest.approx(swing, rel=1e-2)
     assert all(c.amplitude < 0.1 * dominant.amplitude for c in dp if c is not dominant)
-    for col in ("slew_angle", "luff_angle"):
-        assert math.degrees(math.sqrt(np.mean((cols[col] - log[col]) ** 2))) < 0.1, col
+    for col, bound in (("slew_angle", 0.06), ("luff_angle", 0.1)):  # 2.6x and 2.7x the measured
+        assert math.degrees(math.sqrt(np.mean((cols[col] - log[col]) ** 2))) < bound, col
     for col, drive in (("p_slew_a", ds.slew_drive), ("p_luff_piston", ds.luff_drive)):
         assert drive.tank_pressure_pa <= cols[col].min() and cols[col].max() <= drive.relief_pressure_pa

@@ -39,7 +39,8 @@ def test_joints_track_the_log(name, backend):
     sim = replayed(name, backend).columns
     for col in ("slew_angle", "luff_angle"):
         rms = math.degrees(math.sqrt(np.mean((sim[col] - log[col]) ** 2)))
-        assert rms < 0.5, f"{col}: {rms:.3f} deg RMS"
+        # Measured 0.0034-0.0060 deg (slew), 0.0062-0.0113 deg (luff, sample-03).
+        assert rms < 0.03, f"{col}: {rms:.4f} deg RMS"
     np.testing.assert_array_equal(sim["time"], log.time)
     for col in sim:
         assert np.all(np.isfinite(sim[col])), col
@@ -66,8 +67,10 @@ def test_backends_agree_on_the_swing_after_the_stop(name):
         t, tangential, _ = free_swing_window(log, replayed(name, backend).columns)
         fits[backend] = fit_damped_modes(t, tangential, guesses)
     bullet, mj = fits["pybullet"][0], fits["mujoco"][0]
-    assert bullet.frequency_hz == pytest.approx(mj.frequency_hz, rel=2e-3)
-    assert bullet.amplitude == pytest.approx(mj.amplitude, rel=3e-2)
+    # The same model to round-off, each grab read at its joints' state.
+    # Measured: frequency <= 5.1e-12, amplitude <= 1.65e-10 apart (sample-02).
+    assert bullet.frequency_hz == pytest.approx(mj.frequency_hz, rel=3e-11)
+    assert bullet.amplitude == pytest.approx(mj.amplitude, rel=5e-10)
 
 
 def test_pressures_carry_the_drive_efforts():
@@ -102,7 +105,9 @@ def test_a_hoisting_log_lowers_the_grab_by_the_rope_paid_out(tmp_path):
     # the same weight: k drops from EA/5 to EA/6.
     model = mechanical_model(ds, 5.0)
     extra_stretch = model.static_stretch_m(6.0) - model.static_stretch_m(5.0)
-    assert drop == pytest.approx(1.0 + extra_stretch, abs=2e-3)
+    # Measured: 1.2e-6 m off the 1 m + 2.21 mm expected (the swing and
+    # bounce the hoist leaves, averaged over the last 5 s).
+    assert drop == pytest.approx(1.0 + extra_stretch, abs=5e-6)
     # Reported at the nearest 2 ms step: within 1 ms x 0.15 m/s peak rate.
     np.testing.assert_allclose(sim["cable_length"], cols["cable_length"], atol=1.5e-4)
 
@@ -120,3 +125,22 @@ def test_a_log_outside_the_machine_ranges_is_refused_by_name(tmp_path):
     write_log(path, cols)
     with pytest.raises(ValueError, match=r"column 'luff_angle' row 1: .*luff_max_deg"):
         replay(ds, read_log(path), ReplayOptions(hydraulics="full"))
+
+
+@pytest.mark.parametrize("t_end_s", [1e12, 24 * 3600.0 + 0.5])
+def test_a_log_longer_than_a_day_is_refused_before_it_is_stepped(tmp_path, capsys, t_end_s):
+    # Two rows spanning 1e12 s would be 5e14 steps of 2 ms: refused by the
+    # log-vs-machine check, naming file, time column and span, before a
+    # reference or a model is built (no memory error, no traceback).
+    ds = sample("sample-01-slew90-L05")[0]
+    path = tmp_path / "endless.csv"
+    write_log(path, {"time": np.array([0.0, t_end_s]), "slew_angle": np.zeros(2),
+                     "luff_angle": np.full(2, 1.1), "cable_length": np.full(2, 5.0)})
+    with pytest.raises(ValueError, match=r"endless\.csv: column 'time': the log spans .* s \(t = 0\.0 \.\.\. "
+                                         r".* s\), .* replay steps of 0\.002 s; a replay takes at most 86400 s"):
+        replay(ds, read_log(path))
+    from grabtwin.cli import main
+
+    assert main(["simulate", ds.source, str(path), "--out", str(tmp_path / "sim.csv")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err and "endless.csv: column 'time': the log spans" in err

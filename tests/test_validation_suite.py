@@ -54,9 +54,10 @@ def test_the_engines_agree_with_each_other_far_inside_the_tolerances(report):
     for c in data["cases"]:
         for r in c["rows"]:
             e = r["error"]
-            # Same URDF, same force laws, same integrator family: the two
-            # engines differ by < 1e-6 relative on every quantity measured.
-            assert abs(e["pybullet"] - e["mujoco"]) < 2e-6, r
+            # Same URDF, same force laws, same integrator family, each grab
+            # read at its joints' state: measured <= 3.9e-10 (slew_hydraulic,
+            # 20 m), <= 1e-10 on every other row; bound 2.6x.
+            assert abs(e["pybullet"] - e["mujoco"]) < 1e-9, r
 
 
 def test_the_budget_explains_the_measured_frequency_errors(report):
@@ -99,6 +100,48 @@ def test_closed_forms_reduce_to_their_limits():
     # The conical pendulum's equilibrium balances gravity and centrifugal force.
     alpha, _, _ = ref.rotating_pendulum(8.0, 9.0, 0.1, g)
     assert math.tan(alpha) * g == pytest.approx(0.01 * (9.0 + 8.0 * math.sin(alpha)), rel=1e-12)
+
+
+def test_the_hanging_loads_apparent_mass_reduces_to_its_limits_and_is_the_chains_continuum():
+    """The Merritt case's reference: the heavy rope and rigid grab driven at
+    the sheave (references.hanging_apparent_mass_kg)."""
+    g = 9.81
+    # Slowly driven, the whole hanging mass follows the support.
+    assert ref.hanging_apparent_mass_kg(5.0, 30.0, 1e4, 3.0, 2e4, g, 1e-5) == pytest.approx(1e4 + 150.0, rel=1e-9)
+    # A point mass on a massless string: the pendulum of length L + c,
+    # m_app = m / (1 - w^2 / w0^2) (negative above w0).
+    w0 = math.sqrt(g / 7.0)
+    for w in (0.5, 2.0):
+        assert ref.hanging_apparent_mass_kg(5.0, 0.0, 1e4, 2.0, 0.0, g, w) == pytest.approx(
+            1e4 / (1.0 - (w / w0) ** 2), rel=1e-12)
+    # A vanishing rope mass is the massless string's limit.
+    assert ref.hanging_apparent_mass_kg(5.0, 1e-6, 1e4, 3.0, 2e4, g, 1.0) == pytest.approx(
+        ref.hanging_apparent_mass_kg(5.0, 0.0, 1e4, 3.0, 2e4, g, 1.0), rel=1e-5)
+    # The twin's chain hung from the carriage converges to it: the Merritt
+    # frequency of the sample's slew drive at 20 m, 2 -> 16 segments:
+    # 2.8e-5 -> 3.2e-7 from the continuum's.
+    from grabtwin.model.parameters import ModelOptions, tip_position_m
+    from grabtwin.twin.pressures import slew_displacement_m3_per_rad
+    from grabtwin.validation.cases import LUFF_RAD, lossless_slew, slew_axis_inertia_kg_m2
+
+    ds = lossless_slew(sample_datasheet())
+    sd = ds.slew_drive
+    k_h = ref.hydraulic_stiffness_nm_rad(displacement_m3_rad=slew_displacement_m3_per_rad(sd),
+                                         bulk_modulus_pa=sd.bulk_modulus_pa, line_volume_m3=sd.line_volume_m3)
+    errors = []
+    for segments in (2, 16):
+        model = mechanical_model(ds, 20.0, ModelOptions(segments=segments, bending_damping_ratio=0.0))
+        j0, radius = slew_axis_inertia_kg_m2(model, LUFF_RAD), tip_position_m(model, LUFF_RAD)[0]
+        modes = carriage_modes_hz(twin_chain(model, "tangential"), g, inertia_kg_m2=j0, stiffness_nm_rad=k_h,
+                                  radius_m=radius)
+        f_chain = float(modes[abs(modes - ref.merritt_hz(k_h, j0)).argmin()])
+        hg = hanging_grab(model, "tangential")
+        f_cont = ref.merritt_with_hanging_load_hz(
+            k_h, j0, radius, lambda w: ref.hanging_apparent_mass_kg(
+                hg.rope_length_m, hg.rope_mass_per_m, hg.grab_mass_kg, hg.com_below_attachment_m,
+                hg.grab_inertia_kg_m2, g, w), f_chain)
+        errors.append(f_chain / f_cont - 1.0)
+    assert 1e-5 < errors[0] < 5e-5 and abs(errors[1]) < 1e-6
 
 
 def test_twin_chain_converges_to_the_continuum_and_couples_to_the_carriage():

@@ -10,9 +10,10 @@ in joint space only:
   same frame as that velocity, so that ``tau = -c * omega`` is a pure damper in
   every backend whatever frame it uses internally.
 
-Efforts passed to ``apply`` act during the next ``step`` only. Targets are
-implemented once, here, as a PD law on top of ``apply`` (``effort_for_target``),
-so the two backends cannot differ in how a target is followed.
+Efforts passed to ``apply`` act during the next ``step`` only. A backend
+never follows a target on its own: every effort (the drives', the passive
+force laws') is computed by the twin and handed over, so the two backends
+cannot differ in how a target is followed.
 
 The hot path of a log replay is ``apply``/``step``/``read``; they work on
 preallocated numpy arrays and make a handful of calls into the engine.
@@ -49,11 +50,6 @@ class JointState:
     q: Sequence[float]  # scalar joint positions (layout.scalar order)
     qd: Sequence[float]  # scalar joint velocities
     omega: np.ndarray  # (n_spherical, 3) angular velocities; zeros if not read
-
-
-def effort_for_target(q, qd, q_target, qd_target, kp, kd):
-    """PD effort towards a target; the one target law every backend shares."""
-    return kp * (q_target - q) + kd * (qd_target - qd)
 
 
 class Backend(abc.ABC):

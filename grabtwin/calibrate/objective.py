@@ -45,6 +45,7 @@ __all__ = [
     "RecordedLog",
     "ReplayObjective",
     "factors_unused_by",
+    "fmu_datasheet_keys",
     "keys_unused_by",
 ]
 
@@ -53,19 +54,31 @@ class ObjectiveError(RuntimeError):
     """One evaluation of the objective failed (message names the log and the cause)."""
 
 
-# Datasheet keys that only the hydraulic FMUs read. With ideal drives
-# (hydraulics 'none') the pressures are equivalents of the drive effort
-# (grabtwin.twin.pressures: displacement, gear, efficiency, areas, lever arm,
-# supply/tank level), so oil stiffness, line volumes, leakage, relief and
-# valve data cannot change a replay; with 'slew' the luff drive is still ideal.
-_SLEW_FMU_ONLY = (
-    "line_volume_m3", "bulk_modulus_pa", "leakage_m3_s_pa", "relief_pressure_pa",
-    "valve_rated_flow_m3_s", "valve_rated_dp_pa", "valve_time_constant_s",
-)
-_LUFF_FMU_ONLY = (
-    "line_volume_m3", "bulk_modulus_pa", "supply_pressure_pa", "relief_pressure_pa",
-    "valve_rated_flow_m3_s", "valve_rated_dp_pa", "valve_time_constant_s",
-)
+# Which datasheet keys each FMU reads is its mapping file's business (the
+# [parameters] `key` entries: grabtwin/fmus/*/mapping.toml for ours, the
+# supplier's file for theirs); this module reads them from there. What the
+# twin itself reads of the drive sections, beside any FMU, is stated here:
+#
+# * an ideal drive reports the pressure equivalents of its effort
+#   (grabtwin.twin.pressures: displacement, gear, efficiency, areas, the
+#   supply/tank level; the luff lever arm from the pin geometry);
+# * around an FMU drive, the cascade's effort loop and tracking PID
+#   (grabtwin.twin.drives, grabtwin.twin.replay) read the oil column, the
+#   valve and the spool's time constant for their gains: everything of ours
+#   but the leakage and the relief setting, which only the FMU sees.
+_IDEAL_DRIVE_READS: Mapping[str, frozenset[str]] = {
+    "slew": frozenset({"motors", "motor_displacement_m3", "gear_ratio", "mech_efficiency",
+                       "supply_pressure_pa", "tank_pressure_pa"}),
+    "luff": frozenset({"cylinders", "piston_diameter_m", "rod_diameter_m", "tank_pressure_pa",
+                       "base_x_m", "base_z_m", "boom_attach_m"}),
+}
+_CONTROLLER_READS: Mapping[str, frozenset[str]] = {
+    "slew": _IDEAL_DRIVE_READS["slew"] | {"line_volume_m3", "bulk_modulus_pa", "valve_rated_flow_m3_s",
+                                          "valve_rated_dp_pa", "valve_time_constant_s"},
+    "luff": _IDEAL_DRIVE_READS["luff"] | {"line_volume_m3", "bulk_modulus_pa", "supply_pressure_pa",
+                                          "valve_rated_flow_m3_s", "valve_rated_dp_pa", "valve_time_constant_s"},
+}
+_FMU_DRIVES: Mapping[str, tuple[str, ...]] = {"none": (), "slew": ("slew",), "full": ("slew", "luff")}
 
 
 # With an ideal slew drive the tracking loop makes the carriage follow the
@@ -77,24 +90,46 @@ _CARRIAGE_KEYS = (
 )
 
 
-def keys_unused_by(hydraulics: str) -> frozenset[str]:
+def fmu_datasheet_keys(drive: str, fmus: Any = None) -> frozenset[str]:
+    """Datasheet keys ("section.key") the FMU of ``drive`` ('slew' or 'luff')
+    reads: its mapping's ``key`` parameters. ``fmus`` is the replay's
+    grabtwin.twin.drives.FmuMappings (None: ours)."""
+    from grabtwin.twin.drives import FmuMappings
+
+    fmus = FmuMappings() if fmus is None else fmus
+    mapping = fmus.slew_mapping() if drive == "slew" else fmus.luff_mapping()
+    return frozenset(mapping.datasheet_keys)
+
+
+def keys_unused_by(hydraulics: str, fmus: Any = None) -> frozenset[str]:
     """Datasheet keys ("section.key") that cannot change the fidelity of a
-    replay with this hydraulics mode: never read, or (the carriage's with an
-    ideal slew drive) read without effect on the frequencies."""
-    slew = {f"slew_drive.{k}" for k in _SLEW_FMU_ONLY}
-    luff = {f"luff_drive.{k}" for k in _LUFF_FMU_ONLY}
-    if hydraulics == "none":
-        return frozenset(slew | luff | set(_CARRIAGE_KEYS))
-    if hydraulics == "slew":
-        return frozenset(luff)
-    if hydraulics == "full":
-        return frozenset()
-    raise ValueError(f"hydraulics: {hydraulics!r} is not one of none, slew, full")
+    replay with this hydraulics mode and these FMUs (``fmus``: the replay's
+    FmuMappings, None for ours): keys an FMU would read (ours, or the mapped
+    supplier's) that nothing reads in this mode, and (with an ideal slew
+    drive) the carriage's, read without effect on the frequencies."""
+    if hydraulics not in _FMU_DRIVES:
+        raise ValueError(f"hydraulics: {hydraulics!r} is not one of none, slew, full")
+    from grabtwin.twin.drives import FmuMappings
+
+    fmus = FmuMappings() if fmus is None else fmus
+    unused: set[str] = set()
+    for drive in ("slew", "luff"):
+        section = f"{drive}_drive."
+        fmu_read = fmu_datasheet_keys(drive, fmus)
+        candidates = fmu_datasheet_keys(drive, FmuMappings()) | fmu_read
+        if drive in _FMU_DRIVES[hydraulics]:
+            read = {section + k for k in _CONTROLLER_READS[drive]} | fmu_read
+        else:
+            read = {section + k for k in _IDEAL_DRIVE_READS[drive]}
+        unused |= candidates - read
+    if "slew" not in _FMU_DRIVES[hydraulics]:
+        unused |= set(_CARRIAGE_KEYS)
+    return frozenset(unused)
 
 
-def factors_unused_by(factors: Sequence[Factor], hydraulics: str) -> tuple[Factor, ...]:
-    """The factors a replay with this hydraulics mode cannot see (calibrating them is noise)."""
-    unused = keys_unused_by(hydraulics)
+def factors_unused_by(factors: Sequence[Factor], hydraulics: str, fmus: Any = None) -> tuple[Factor, ...]:
+    """The factors a replay with this hydraulics mode (and these FMUs) cannot see (calibrating them is noise)."""
+    unused = keys_unused_by(hydraulics, fmus)
     return tuple(f for f in factors if f.key in unused)
 
 

@@ -3,7 +3,8 @@
 Pure functions: a Datasheet in, plain values out. The parameter dictionaries
 are keyed by the FMU variable names (see the modelDescription.xml files),
 which for the datasheet values are the datasheet keys verbatim, so one FMU
-build serves every machine.
+build serves every machine. Which keys those are is read from each FMU's
+mapping file (grabtwin/fmus/*/mapping.toml), the one place that says it.
 
 Luff geometry (spec/datasheet.md, "Geometry conventions"): in the
 upper-carriage x-z plane with the boom pivot at the origin, the cylinder's
@@ -14,45 +15,46 @@ rod pin sits at boom_attach_m (cos luff, sin luff) and its base pin at
 from __future__ import annotations
 
 import math
+import tomllib
+from pathlib import Path
+from typing import TYPE_CHECKING
 
 from grabtwin.model import luff_geometry as _geometry
-from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from grabtwin.io.datasheet import Datasheet
 
+def _mapped_datasheet_keys(fmu: str) -> tuple[str, ...]:
+    """The datasheet keys our FMU ``fmu`` reads, in its mapping file's order:
+    the mapping (grabtwin/fmus/<fmu>/mapping.toml) is the one statement of
+    which keys each FMU reads; the bridge couples through it, the
+    calibration's list of keys an FMU reads (grabtwin.calibrate.objective)
+    comes from it, and so do these tuples. Read with tomllib, not the
+    bridge's parser, so that importing grabtwin.fmus never imports the
+    bridge. Our FMUs' parameters are named by the datasheet key verbatim
+    (``motors = { key = "slew_drive.motors" }``); a mapping that breaks that
+    is a programming error."""
+    path = Path(__file__).resolve().parent / fmu / "mapping.toml"
+    with path.open("rb") as f:
+        parameters = tomllib.load(f).get("parameters", {})
+    keys = []
+    for variable, entry in parameters.items():
+        if not (isinstance(entry, dict) and "key" in entry):
+            continue  # supplied by the twin, or a literal
+        section, _, name = str(entry["key"]).partition(".")
+        if section != fmu or name != variable or set(entry) != {"key"}:
+            raise RuntimeError(f"{path}: [parameters] {variable}: our FMUs take the [{fmu}] key of the same "
+                               f"name in SI, got {entry!r}")
+        keys.append(name)
+    return tuple(keys)
+
+
 # [slew_drive] datasheet keys that are parameters of the slew drive FMU.
-SLEW_DATASHEET_KEYS: tuple[str, ...] = (
-    "motors",
-    "motor_displacement_m3",
-    "gear_ratio",
-    "mech_efficiency",
-    "line_volume_m3",
-    "bulk_modulus_pa",
-    "leakage_m3_s_pa",
-    "supply_pressure_pa",
-    "tank_pressure_pa",
-    "relief_pressure_pa",
-    "valve_rated_flow_m3_s",
-    "valve_rated_dp_pa",
-    "valve_time_constant_s",
-)
+SLEW_DATASHEET_KEYS: tuple[str, ...] = _mapped_datasheet_keys("slew_drive")
 
 # [luff_drive] datasheet keys that are parameters of the luff drive FMU; the
 # pin positions are geometry the twin resolves into stroke and lever arm.
-LUFF_DATASHEET_KEYS: tuple[str, ...] = (
-    "cylinders",
-    "piston_diameter_m",
-    "rod_diameter_m",
-    "line_volume_m3",
-    "bulk_modulus_pa",
-    "supply_pressure_pa",
-    "tank_pressure_pa",
-    "relief_pressure_pa",
-    "valve_rated_flow_m3_s",
-    "valve_rated_dp_pa",
-    "valve_time_constant_s",
-)
+LUFF_DATASHEET_KEYS: tuple[str, ...] = _mapped_datasheet_keys("luff_drive")
 
 _INTEGER_KEYS = frozenset({"motors", "cylinders"})
 

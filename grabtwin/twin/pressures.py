@@ -1,8 +1,12 @@
 """Pressure equivalents of actuator efforts, through the drive data.
 
-Until the hydraulic FMUs replace them, the twin reports the pressures a drive
-would need to deliver the torque or force it applied. Each drive gives one
-load pressure; how it splits into the two chamber pressures is a modelling
+With ideal drives (``--hydraulics none``, and the luff drive under
+``--hydraulics slew``) nothing computes pressures, so the twin reports the
+pressures a drive would need to deliver the torque or force it applied; the
+FMU drives report their own chamber pressures instead. The drive geometry
+here (displacement per radian, piston and annulus areas) is also what the
+FMU drives' controllers and the validation references use. Each drive gives
+one load pressure; how it splits into the two chamber pressures is a modelling
 choice, stated here:
 
 * slew: p_a - p_b = 2 pi tau / (motors D i eta). A symmetric, critically

@@ -163,3 +163,58 @@ def piston_pressure_pa(*, force_n: float, cylinders: int, piston_area_m2: float,
     cylinders with the rod side at p_rod: p_piston A_p - p_rod A_r = F / n
     (force balance on the piston)."""
     return (force_n / cylinders + rod_pressure_pa * annulus_area_m2) / piston_area_m2
+
+
+def hanging_apparent_mass_kg(rope_length_m: float, rope_mass_per_m: float, grab_mass_kg: float,
+                             com_below_attachment_m: float, grab_inertia_kg_m2: float, gravity_m_s2: float,
+                             omega_rad_s: float) -> float:
+    """Apparent mass of a heavy rope carrying a rigid grab, hung from a
+    support that moves horizontally as Y e^{i w t}: the rope's horizontal
+    pull on the support is F = m_app w^2 Y (m_app -> the whole hanging mass
+    as w -> 0; negative above the swing modes, where the grab lags in
+    antiphase: the pendulum absorber, Den Hartog, *Mechanical Vibrations*,
+    ch. 3).
+
+    The continuum of grabtwin.validation.pendulum with the sheave condition
+    u(0) = Y instead of 0: (T u')' + mu w^2 u = 0, T(s) = g (M + mu (L - s))
+    from the sheave (s = 0) down, u = A J0(z) + B Y0(z), z = (2 w / g)
+    sqrt(T / mu); at the grab the rigid body's translation and rotation
+    (M (u_L + c phi)'' = -T_L u'_L, I phi'' = c T_L u'_L - M g c phi); the
+    pull on the support is T(0) u'(0). A massless rope (mu = 0) is the
+    string and body of :func:`string_and_body_hz` driven at its top."""
+    from scipy import special
+
+    g, big_l, mu, w = gravity_m_s2, rope_length_m, rope_mass_per_m, omega_rad_s
+    m, c, i = grab_mass_kg, com_below_attachment_m, grab_inertia_kg_m2
+    w2 = w * w
+    den = m * g * c - w2 * i
+    # Grab condition w^2 u_L + u'_L (w^2 c^2 M g / (M g c - w^2 I) - g) = 0, times den.
+    a = w2 * den
+    b = w2 * c * c * m * g - g * den
+    t_top, t_bot = g * (m + mu * big_l), g * m
+    if mu <= 0.0:
+        # u linear in s: u = Y + u' s, u'_L = u'; the pull is T u'.
+        slope = -a / (a * big_l + b)  # per unit Y
+        return t_top * slope / w2
+    z0 = 2.0 * w / g * math.sqrt(t_top / mu)
+    zl = 2.0 * w / g * math.sqrt(t_bot / mu)
+    dz0, dzl = -w * math.sqrt(mu / t_top), -w * math.sqrt(mu / t_bot)
+    rows = np.array([
+        [special.j0(z0), special.y0(z0)],
+        [a * special.j0(zl) - b * special.j1(zl) * dzl, a * special.y0(zl) - b * special.y1(zl) * dzl],
+    ])
+    coef = np.linalg.solve(rows, np.array([1.0, 0.0]))
+    slope = -(coef[0] * special.j1(z0) + coef[1] * special.y1(z0)) * dz0
+    return t_top * float(slope) / w2
+
+
+def merritt_with_hanging_load_hz(stiffness_nm_rad: float, inertia_kg_m2: float, radius_m: float,
+                                 apparent_mass_kg, guess_hz: float, bracket: float = 0.05) -> float:
+    """Merritt's omega_h^2 = k_h / J_t with the hanging load's apparent mass
+    at the tip radius R in J_t = J + R^2 m_app(omega_h), solved for omega_h
+    near ``guess_hz`` (``apparent_mass_kg(omega)`` as above)."""
+    def residual(f):
+        w = TWO_PI * f
+        return w * w * (inertia_kg_m2 + radius_m**2 * apparent_mass_kg(w)) - stiffness_nm_rad
+
+    return optimize.brentq(residual, (1.0 - bracket) * guess_hz, (1.0 + bracket) * guess_hz, xtol=1e-15)
