@@ -390,3 +390,184 @@ def test_with_values_unknown_key_is_named(dotted, expected):
     ds = load_datasheet(SAMPLE)
     with pytest.raises(DatasheetError, match=expected):
         with_values(ds, {dotted: 1.0})
+
+
+# --- plausibility bounds (docs/spec/datasheet.md, "Plausibility bounds (grabtwin)") ---
+
+from grabtwin.io.datasheet import PLAUSIBLE_BOUNDS  # noqa: E402
+
+SPEC = Path(__file__).resolve().parents[1] / "docs" / "spec" / "datasheet.md"
+EXAMPLE = Path(__file__).resolve().parent / "fixtures" / "example-machine.toml"
+BOUNDED = [(s, k) for s, keys in PLAUSIBLE_BOUNDS.items() for k in keys]
+
+
+def spec_bounds() -> dict[str, tuple[float, float, str]]:
+    text = SPEC.read_text(encoding="utf-8")
+    section = text.split("## Plausibility bounds (grabtwin)", 1)[1]
+    rows = {}
+    for line in section.splitlines():
+        if line.startswith("| `"):
+            cells = [c.strip() for c in line.strip("|").split("|")]
+            rows[cells[0].strip("`")] = (float(cells[1]), float(cells[2]), cells[3])
+    return rows
+
+
+def test_every_key_has_bounds_and_the_spec_states_the_same():
+    raw = sample_mapping()
+    assert BOUNDED == [(s, k) for s in raw for k in raw[s]]  # every key, in datasheet order
+    stated = spec_bounds()
+    assert list(stated) == [f"{s}.{k}" for s, k in BOUNDED]
+    for section, key in BOUNDED:
+        low, high, unit = PLAUSIBLE_BOUNDS[section][key]
+        assert stated[f"{section}.{key}"] == (low, high, unit or "1"), (section, key)
+        assert low < high < 2**53  # an integer within the bounds converts to float exactly
+
+
+def test_spec_copy_only_extends_the_shared_contract():
+    # The shared contract (shared/spec/) lies beside the checkout where there is one.
+    shared = Path(__file__).resolve().parents[2] / "shared" / "spec" / "datasheet.md"
+    ours = SPEC.read_text(encoding="utf-8")
+    contract = ours.split("\n## Plausibility bounds (grabtwin)", 1)[0]
+    if shared.is_file():
+        assert contract == shared.read_text(encoding="utf-8")
+    assert "## Sections and keys" in contract
+
+
+@pytest.mark.parametrize("path", SAMPLES + [EXAMPLE], ids=lambda p: p.name)
+def test_samples_and_the_spec_example_lie_within_the_bounds(path):
+    ds = load_datasheet(path)
+    for dotted, value in flat_values(ds).items():
+        section, key = dotted.split(".")
+        low, high, _ = PLAUSIBLE_BOUNDS[section][key]
+        assert low <= (len(value) if isinstance(value, str) else value) <= high, dotted
+
+
+def _too_high(section: str, key: str):
+    low, high, _ = PLAUSIBLE_BOUNDS[section][key]
+    if section == "machine" and key == "name":
+        return "x" * (int(high) + 1)
+    if isinstance(sample_mapping()[section][key], int) or key in ("ropes", "motors", "cylinders"):
+        return int(high) + 1
+    return high * 10.0
+
+
+# mech_efficiency's upper bound is the spec's own rule (x <= 1), which speaks first.
+@pytest.mark.parametrize("section,key", [b for b in BOUNDED if b != ("slew_drive", "mech_efficiency")],
+                         ids=lambda x: str(x))
+def test_value_above_its_bound_is_refused_naming_file_key_and_bound(tmp_path, section, key):
+    low, high, unit = PLAUSIBLE_BOUNDS[section][key]
+    message = load_error(tmp_path, with_key(section, key, _too_high(section, key)))
+    assert message.startswith(f"{tmp_path / 'machine.toml'}: [{section}] {key}: must be at most {high:g}")
+    assert f"plausibility bounds {low:g} ... {high:g}" in message
+    assert len(message.splitlines()) == 1
+
+
+BOUNDED_BELOW = [(s, k) for s, k in BOUNDED if PLAUSIBLE_BOUNDS[s][k][0] > 1 or
+                 (PLAUSIBLE_BOUNDS[s][k][0] != 0 and (s, k) not in
+                  {("cable", "ropes"), ("slew_drive", "motors"), ("luff_drive", "cylinders")})]
+
+
+@pytest.mark.parametrize("section,key", BOUNDED_BELOW, ids=lambda x: str(x))
+def test_value_below_its_bound_is_refused(tmp_path, section, key):
+    low, high, _ = PLAUSIBLE_BOUNDS[section][key]
+    value = low * 10.0 if low < 0 else low / 10.0
+    message = load_error(tmp_path, with_key(section, key, value))
+    assert f"[{section}] {key}: must be at least {low:g}" in message and f"(got {value!r})" in message
+
+
+@pytest.mark.parametrize("section,key", [(s, k) for s, k in BOUNDED if s != "machine" or k != "name"],
+                         ids=lambda x: str(x))
+def test_values_at_the_bounds_are_accepted_unless_a_cross_check_says_otherwise(section, key):
+    # Each end of each bound on its own, the other values the sample's: the
+    # datasheet then fails, if at all, only by a cross-field rule, never by
+    # the bound itself.
+    ds = load_datasheet(SAMPLE)
+    low, high, _ = PLAUSIBLE_BOUNDS[section][key]
+    for end in (low, high):
+        value = int(end) if key in ("ropes", "motors", "cylinders") else float(end)
+        try:
+            new = with_values(ds, {f"{section}.{key}": value})
+        except DatasheetError as exc:
+            assert "plausibility" not in str(exc), str(exc)
+        else:
+            assert getattr(getattr(new, section), key) == value
+
+
+def _toml_with(path: Path, section: str, key: str, literal: str) -> str:
+    """The sample's TOML text with one value replaced by a literal as written."""
+    lines = path.read_text(encoding="utf-8").splitlines()
+    current = None
+    for i, line in enumerate(lines):
+        if line.startswith("["):
+            current = line.strip("[] ")
+        elif current == section and line.split("=")[0].strip() == key:
+            lines[i] = f"{key} = {literal}"
+            return "\n".join(lines) + "\n"
+    raise AssertionError((section, key))
+
+
+@pytest.mark.parametrize("section,key,literal,expected", [
+    # The reported cases: each was accepted, or a traceback, before.
+    ("grab", "mass_kg", "1" + "0" * 309, r"\[grab\] mass_kg: must be at most 100000 kg .*\(got an integer of 310 digits\)"),
+    ("cable", "ropes", "1" + "0" * 309, r"\[cable\] ropes: must be at most 16 ropes .*\(got an integer of 310 digits\)"),
+    ("grab", "height_m", "1e200", r"\[grab\] height_m: must be at most 30 m .*\(got 1e\+200\)"),
+    ("boom", "mass_kg", "1e308", r"\[boom\] mass_kg: must be at most 200000 kg .*\(got 1e\+308\)"),
+    ("cable", "length_max_m", "1e9", r"\[cable\] length_max_m: must be at most 500 m .*\(got 1000000000\.0\)"),
+    ("luff_drive", "base_x_m", "-" + "9" * 400, r"\[luff_drive\] base_x_m: must be at least -10 m .*\(got a negative integer of 400 digits\)"),
+])
+def test_absurd_values_are_refused_on_load(tmp_path, section, key, literal, expected):
+    path = tmp_path / "absurd.toml"
+    path.write_text(_toml_with(SAMPLE, section, key, literal), encoding="utf-8")
+    with pytest.raises(DatasheetError, match=r"^" + str(path).replace(".", r"\.") + ": " + expected) as info:
+        load_datasheet(path)
+    assert len(info.value.problems) == 1
+
+
+def test_integer_in_a_float_key_within_bounds_is_converted_exactly(tmp_path):
+    text = _toml_with(SAMPLE, "slew_drive", "supply_pressure_pa", "26000000")
+    path = tmp_path / "int.toml"
+    path.write_text(text.replace("mass_kg = 11500.0", "mass_kg = 11_500"), encoding="utf-8")
+    ds = load_datasheet(path)
+    assert ds.slew_drive.supply_pressure_pa == 26e6 and type(ds.slew_drive.supply_pressure_pa) is float
+    assert ds.grab.mass_kg == 11500.0 and type(ds.grab.mass_kg) is float
+
+
+def test_integer_beyond_pythons_digit_limit_is_invalid_toml(tmp_path):
+    path = tmp_path / "huge.toml"
+    path.write_text(_toml_with(SAMPLE, "grab", "mass_kg", "9" * 5000), encoding="utf-8")
+    with pytest.raises(DatasheetError, match=r"huge\.toml: invalid TOML \(Exceeds the limit"):
+        load_datasheet(path)
+
+
+def test_deeply_nested_toml_is_invalid_toml_not_a_recursion_error(tmp_path):
+    path = tmp_path / "deep.toml"
+    path.write_text("x = " + "[" * 100_000 + "]" * 100_000 + "\n", encoding="utf-8")
+    with pytest.raises(DatasheetError, match=r"deep\.toml: invalid TOML \(arrays or tables nested too deeply\)"):
+        load_datasheet(path)
+
+
+@pytest.mark.parametrize("name,problem", [("GB\n80", "must be a single line of printable text"),
+                                          ("x" * 201, "must be at most 200 characters")])
+def test_name_is_one_line_of_bounded_length(tmp_path, name, problem):
+    assert f"[machine] name: {problem}" in load_error(tmp_path, with_key("machine", "name", name))
+
+
+def test_with_values_checks_the_bounds_too():
+    ds = load_datasheet(SAMPLE)
+    with pytest.raises(DatasheetError, match=r"\[cable\] length_max_m: must be at most 500 m"):
+        with_values(ds, {"cable.length_max_m": 1e9})
+    with pytest.raises(DatasheetError, match=r"\[grab\] mass_kg: must be at most .*an integer of about 5000 digits"):
+        with_values(ds, {"grab.mass_kg": 10**4999})
+
+
+def test_cli_refuses_an_absurd_datasheet_with_one_line(tmp_path, capsys):
+    from grabtwin.cli import main
+
+    path = tmp_path / "absurd.toml"
+    path.write_text(_toml_with(SAMPLE, "cable", "length_max_m", "1e9"), encoding="utf-8")
+    log = SAMPLE.with_suffix(".csv")
+    assert main(["simulate", str(path), str(log), "--out", str(tmp_path / "sim.csv")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert f"{path}: [cable] length_max_m: must be at most 500 m" in err
+    assert not (tmp_path / "sim.csv").exists()

@@ -550,3 +550,111 @@ def test_write_log_does_not_freeze_the_callers_arrays(tmp_path):
     write_log(tmp_path / "w.csv", columns)
     columns["note"][0] = "y"
     assert read_log(tmp_path / "w.csv")["note"][0] == "x"
+
+
+# --- values that overflow, empty brackets, big integers, missing files ------
+
+@pytest.mark.parametrize("header_cell,value", [("p_slew_a[bar]", "1e308"), ("p_slew_a[kPa]", "-1e306"),
+                                               ("p_slew_a[MPa]", "2e303")])
+def test_value_that_overflows_in_si_is_refused(tmp_path, header_cell, value):
+    header = list(HEADER)
+    column = header_cell.split("[")[0]
+    header[header.index(column)] = header_cell
+    rows = set_cell(good_rows(), 4, column, value)
+    unit = header_cell.split("[")[1].rstrip("]")
+    assert log_error(write_csv(tmp_path, header, rows)) == (
+        f"{tmp_path / 'run.csv'}: column '{column}' row 4 (line 6): value {value} {unit} overflows to "
+        f"infinity in Pa (beyond the largest 64-bit float)")
+
+
+def test_value_that_overflows_in_si_is_refused_in_parquet(tmp_path):
+    columns = parquet_columns()
+    columns["p_slew_a[bar]"] = pa.array([15.0] * 8 + [1e308, 15.0])
+    assert log_error(write_parquet(tmp_path, columns)) == (
+        f"{tmp_path / 'run.parquet'}: column 'p_slew_a' row 9: value 1e+308 bar overflows to infinity in Pa "
+        f"(beyond the largest 64-bit float)")
+
+
+def test_time_step_that_overflows_is_refused(tmp_path):
+    rows = good_rows(3)
+    rows[0][0], rows[1][0], rows[2][0] = "-1.7e308", "1.7e308", "1.75e308"
+    message = log_error(write_csv(tmp_path, HEADER, rows))
+    assert "column 'time' row 2 (line 4): the step from -1.7e+308 s to 1.7e+308 s overflows a 64-bit float" in message
+
+
+@pytest.mark.parametrize("header_cell", ["time[]", "slew_angle[ ]", "note[]"])
+def test_empty_unit_brackets_are_refused(tmp_path, header_cell):
+    name = header_cell.split("[")[0]
+    header = [header_cell if h == name else h for h in HEADER]
+    rows = good_rows()
+    if name not in HEADER:
+        header.append(header_cell)
+        rows = [r + ["1"] for r in rows]
+    assert log_error(write_csv(tmp_path, header, rows)) == (
+        f"{tmp_path / 'run.csv'}: column {header_cell!r}: empty unit brackets "
+        f"(write name[unit], or the bare name for the SI unit)")
+
+
+def test_parquet_integer_beyond_2_53_in_a_listed_column_is_refused_naming_it(tmp_path):
+    columns = parquet_columns()
+    columns["cable_length[mm]"] = pa.array([5000] * 6 + [2**53 + 1] + [5000] * 3, type=pa.int64())
+    del columns["cable_length"]
+    assert log_error(write_parquet(tmp_path, columns)) == (
+        f"{tmp_path / 'run.parquet'}: column 'cable_length' row 7: integer 9007199254740993 is not exactly "
+        f"representable as a 64-bit float (beyond 2**53); write the column as float64")
+
+
+def test_parquet_integers_that_a_float_holds_exactly_are_read_exactly(tmp_path):
+    columns = parquet_columns()
+    columns["time[ms]"] = pa.array(10 * np.arange(10), type=pa.int64())
+    del columns["time"]
+    columns["counter"] = pa.array([2**60 + k * 2**10 for k in range(10)], type=pa.uint64())
+    columns["p_slew_b"] = pa.array([1500000, None] + [1500000] * 8, type=pa.int32())
+    with pytest.warns(LogDropoutWarning):
+        log = read_log(write_parquet(tmp_path, columns))
+    np.testing.assert_array_equal(log.time, 0.01 * np.arange(10))
+    assert log["counter"].dtype == np.float64 and int(log["counter"][9]) == 2**60 + 9 * 2**10
+    assert np.isnan(log["p_slew_b"][1]) and log["p_slew_b"][0] == 1.5e6
+
+
+def test_parquet_unlisted_integer_column_beyond_2_53_is_kept_exactly(tmp_path):
+    # An unlisted column is kept and ignored (spec), never rounded: its
+    # integers stay exact, as text, like any column that is not all floats.
+    columns = parquet_columns()
+    stamps = [1_765_000_000_000_000_001 + k for k in range(9)] + [None]
+    columns["epoch_ns"] = pa.array(stamps, type=pa.int64())
+    log = read_log(write_parquet(tmp_path, columns))
+    assert list(log["epoch_ns"]) == [str(s) for s in stamps[:9]] + [""]
+
+
+@pytest.mark.parametrize("suffix", [".csv", ".parquet"])
+def test_missing_file_is_a_file_not_found_error_with_its_name(tmp_path, suffix):
+    path = tmp_path / f"absent{suffix}"
+    with pytest.raises(FileNotFoundError) as info:
+        read_log(path)
+    assert info.value.filename == str(path) and info.value.strerror
+
+
+@pytest.mark.parametrize("suffix", [".csv", ".parquet"])
+def test_cli_names_a_missing_log(tmp_path, capsys, suffix):
+    from grabtwin.cli import main
+
+    path = tmp_path / f"absent{suffix}"
+    datasheet = SAMPLE_DIR / "sample-01-slew90-L05.toml"
+    assert main(["simulate", str(datasheet), str(path), "--out", str(tmp_path / "sim.csv")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "None" not in err and "Traceback" not in err
+    assert f"{path}: " in err
+
+
+def test_cli_refuses_an_overflowing_log_with_one_line(tmp_path, capsys):
+    from grabtwin.cli import main
+
+    header = ["time", "slew_angle", "luff_angle", "cable_length", "p_slew_a[bar]"]
+    rows = [[f"{0.01 * i:.2f}", "0", "1.1", "5.0", "1e308" if i == 2 else "15"] for i in range(5)]
+    path = write_csv(tmp_path, header, rows)
+    datasheet = SAMPLE_DIR / "sample-01-slew90-L05.toml"
+    assert main(["simulate", str(datasheet), str(path), "--out", str(tmp_path / "sim.csv")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert f"{path}: column 'p_slew_a' row 3 (line 5): value 1e308 bar overflows to infinity" in err

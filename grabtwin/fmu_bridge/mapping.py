@@ -156,6 +156,10 @@ def load_mapping(path: str | Path) -> FmuMapping:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise FmuMappingError(f"{path}: not valid TOML: {exc}") from exc
+    except RecursionError:
+        raise FmuMappingError(f"{path}: not valid TOML: arrays or tables nested too deeply") from None
+    except ValueError as exc:  # Python's int() refuses an integer of more than 4300 digits
+        raise FmuMappingError(f"{path}: not valid TOML: {exc}") from None
     return parse_mapping(data, source=str(path), base_dir=path.resolve().parent)
 
 
@@ -330,6 +334,22 @@ def _is_number(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
+def _is_finite(value: int | float) -> bool:
+    """Finite as a float: a TOML integer beyond the float range is not (and
+    math.isfinite would raise OverflowError on it)."""
+    try:
+        return math.isfinite(value)
+    except OverflowError:
+        return False
+
+
+def _shown(value: Any) -> str:
+    """repr, except for an integer too long to print usefully."""
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) >= 10**20:
+        return f"an integer of {len(str(abs(value)))} digits"
+    return repr(value)
+
+
 def _parse_parameter(variable: str, raw: Any, fail) -> ParameterMap:
     where = f"[parameters] {variable}"
     if _is_number(raw):
@@ -352,8 +372,8 @@ def _parse_parameter(variable: str, raw: Any, fail) -> ParameterMap:
 
     if "value" in raw:
         value = raw["value"]
-        if not _is_number(value) or not math.isfinite(value):
-            raise fail(f"{where}.value", f"must be a finite number, got {value!r}")
+        if not _is_number(value) or not _is_finite(value):
+            raise fail(f"{where}.value", f"must be a finite number, got {_shown(value)}")
         if "unit" in raw or "scale" in raw:
             raise fail(where, "a literal is in the FMU's own unit; 'unit' and 'scale' do not apply")
         return ParameterMap(variable, "literal", None, value, 1.0)
@@ -384,8 +404,11 @@ def _parse_parameter(variable: str, raw: Any, fail) -> ParameterMap:
         factor /= unit.to_si
     if "scale" in raw:
         scale = raw["scale"]
-        if not _is_number(scale) or not math.isfinite(scale) or scale == 0:
-            raise fail(f"{where}.scale", f"must be a finite non-zero number, got {scale!r}")
+        if not _is_number(scale) or not _is_finite(scale) or scale == 0:
+            raise fail(f"{where}.scale", f"must be a finite non-zero number, got {_shown(scale)}")
         factor *= scale
+        if not math.isfinite(factor) or factor == 0.0:
+            raise fail(f"{where}.scale", f"{_shown(scale)} with the unit conversion overflows (or underflows) "
+                                         "a 64-bit float")
     source = "datasheet" if source_key == "key" else "twin"
     return ParameterMap(variable, source, name, None, factor, unit, "scale" in raw)

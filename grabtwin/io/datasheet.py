@@ -13,7 +13,15 @@ file are reported together, one per line):
   the integer keys (ropes, motors, cylinders) must be TOML integers >= 1;
 - every number is finite and positive, except: slew_friction_nm,
   slew_damping_nm_s, leakage_m3_s_pa and tank_pressure_pa may be 0,
-  base_x_m and base_z_m may have any sign, 0 < mech_efficiency <= 1.
+  base_x_m and base_z_m may have any sign, 0 < mech_efficiency <= 1;
+- every value lies within its plausibility bounds (PLAUSIBLE_BOUNDS below,
+  stated in spec/datasheet.md, "Plausibility bounds (grabtwin)"): a value no
+  real DWHG has is a typo or a unit slip, and refused before it reaches the
+  model (a 1e9 m rope would be 80 million segments, a 1e308 kg boom an `inf`
+  in the URDF). A TOML integer in a float key is compared with the bounds as
+  the exact integer, then converted (exactly: every bound is below 2**53), so
+  an integer of any size is an error, never an OverflowError;
+- the name is a single line of at most 200 characters.
 
 Cross-field checks, added because the models are meaningless without them
 (checked once every key is valid on its own):
@@ -41,6 +49,7 @@ import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any, Mapping
 
 import tomli_w
@@ -237,33 +246,168 @@ _SCHEMA: dict[str, tuple[type, dict[str, _Key]]] = {
     }),
 }
 
+# ---------------------------------------------------------------------------
+# Plausibility bounds: the one table of them (spec/datasheet.md, "Plausibility
+# bounds (grabtwin)", states the same numbers; tests/test_io_datasheet.py holds
+# the two together). (min, max, unit), both ends inclusive, checked after the
+# spec's own sign rules, so "must be positive" still comes first. Generous on
+# purpose: every real DWHG, from a 1 t trench grab on a small crawler to a
+# 100 t grab on the largest bases, lies well inside; what lies outside is a
+# typo or a unit slip (mm for m, bar for Pa, radians for degrees). Where the
+# test rig or a calibration moves a value beyond the real machines, the bound
+# says so. For [machine] name the bounds are its length in characters.
+
+PLAUSIBLE_BOUNDS: Mapping[str, Mapping[str, tuple[float, float, str]]] = MappingProxyType({
+    "machine": MappingProxyType({
+        "name": (0, 200, "characters"),              # free text, one line
+        # Earth's surface gravity is 9.78 (equator) ... 9.83 (poles); the
+        # margin takes any local value, and 0.981 or 98.1 is a slip.
+        "gravity_m_s2": (9.0, 10.5, "m/s^2"),
+    }),
+    "upper_carriage": MappingProxyType({
+        # Carriage + counterweight of 5 t ... 300 t at 1.5 ... 6 m radius of gyration.
+        "slew_inertia_kg_m2": (1e4, 1e8, "kg.m^2"),
+        # Slew drives deliver 1e4 ... 1e6 N.m at the ring; a ring friction 10x
+        # the strongest drive could never be overcome.
+        "slew_friction_nm": (0.0, 1e7, "N.m"),
+        # 1e6 N.m (a strong slew drive's torque) at a crawl of 0.01 rad/s.
+        "slew_damping_nm_s": (0.0, 1e8, "N.m.s"),
+    }),
+    "boom": MappingProxyType({
+        "length_m": (2.0, 100.0, "m"),               # DWHG booms are 10 ... 40 m
+        "mass_kg": (100.0, 2e5, "kg"),               # a 100 m lattice boom is ~100 t
+        "com_from_pivot_m": (0.1, 100.0, "m"),       # and at most length_m (cross-check)
+        "pivot_radius_m": (0.01, 10.0, "m"),
+        "pivot_height_m": (0.1, 10.0, "m"),
+        # Degrees by the key's name; 90 is the max so that "must be less than
+        # 90" (the cross-check) says what is wrong with a vertical boom.
+        "luff_min_deg": (0.1, 90.0, "deg"),
+        "luff_max_deg": (0.1, 90.0, "deg"),
+    }),
+    "cable": MappingProxyType({
+        "ropes": (1, 16, "ropes"),                   # a DWHG hangs its grab on 1 ... 4
+        "diameter_m": (0.005, 0.2, "m"),             # wire ropes are 5 ... 100 mm
+        # Steel wire rope is ~0.004 d^2 kg/m (d in mm): 0.1 kg/m at 5 mm,
+        # 40 kg/m at 100 mm. The minimum is far lower because the validation
+        # rig's point-like grab takes 1 % of a real rope's density.
+        "linear_density_kg_m": (1e-3, 200.0, "kg/m"),
+        # EA of a 5 mm rope is ~2e6 N, of a solid 0.2 m steel bar 7e9 N; the
+        # maximum leaves room for stiffness sweeps (1000x a real rope, which
+        # the replay then refuses for its time step, not the datasheet).
+        "axial_stiffness_n": (1e5, 1e11, "N"),
+        # Slurry trenches are up to ~250 m deep; the twin builds one rope
+        # segment per 12.5 m, so 500 m is 40 segments, not 80 million.
+        "length_min_m": (0.5, 500.0, "m"),
+        "length_max_m": (0.5, 500.0, "m"),
+    }),
+    "grab": MappingProxyType({
+        "mass_kg": (1e3, 1e5, "kg"),                 # 1 t trench grab ... 100 t
+        "height_m": (0.5, 30.0, "m"),                # grab + guide frame, 3 ... 15 m
+        "width_m": (0.2, 10.0, "m"),                 # panel length, 1.8 ... 4.2 m
+        "thickness_m": (0.1, 10.0, "m"),             # wall thickness, 0.4 ... 2 m
+        "com_below_attachment_m": (0.01, 30.0, "m"), # and at most height_m (cross-check)
+        # All the mass in the box's corners gives 3x the solid-box inertia,
+        # the physical maximum; the minimum is low because the validation
+        # rig's point-like grab takes 1e-4 of a real grab's inertia.
+        "inertia_scale": (1e-6, 10.0, ""),
+    }),
+    "slew_drive": MappingProxyType({
+        "motors": (1, 16, "motors"),                 # slew drives have 1 ... 4
+        "motor_displacement_m3": (1e-6, 1e-2, "m^3"),  # 1 cm^3 ... 10 l per revolution
+        "gear_ratio": (1.0, 1e4, ""),                # direct-drive ~10, planetary ~200
+        "mech_efficiency": (0.1, 1.0, ""),           # real drives 0.8 ... 0.97
+        "line_volume_m3": (1e-5, 0.5, "m^3"),        # 10 cm^3 ... 500 l of oil per side
+        # Mineral oil is 1.4 ... 2 GPa, down to ~0.1 GPa with hoses and air;
+        # above 10 GPa is stiffer than any liquid.
+        "bulk_modulus_pa": (1e7, 1e10, "Pa"),
+        # 1e-9 leaks 30 l/s at 300 bar, more than any valve's rated flow.
+        "leakage_m3_s_pa": (0.0, 1e-9, "m^3/(s.Pa)"),
+        "supply_pressure_pa": (1e6, 1e8, "Pa"),      # 10 ... 1000 bar (real: 200 ... 450)
+        # Below the supply pressure anyway (cross-check), so its maximum is
+        # the supply's.
+        "tank_pressure_pa": (0.0, 1e8, "Pa"),
+        "relief_pressure_pa": (1e6, 1e8, "Pa"),
+        "valve_rated_flow_m3_s": (1e-6, 0.1, "m^3/s"),  # 0.06 ... 6000 l/min
+        "valve_rated_dp_pa": (1e4, 1e8, "Pa"),       # real: 5 ... 35 bar per edge
+        "valve_time_constant_s": (1e-4, 10.0, "s"),  # real spools: 5 ... 200 ms
+    }),
+    "luff_drive": MappingProxyType({
+        "cylinders": (1, 16, "cylinders"),           # mast cylinders: 1 ... 4
+        "piston_diameter_m": (0.02, 1.0, "m"),
+        "rod_diameter_m": (0.01, 1.0, "m"),          # and below the piston's (cross-check)
+        "base_x_m": (-10.0, 10.0, "m"),              # the base pin lies on the carriage,
+        "base_z_m": (-10.0, 10.0, "m"),              # within a few metres of the pivot
+        "boom_attach_m": (0.1, 100.0, "m"),          # and at most length_m (cross-check)
+        "line_volume_m3": (1e-5, 0.5, "m^3"),
+        "bulk_modulus_pa": (1e7, 1e10, "Pa"),
+        "supply_pressure_pa": (1e6, 1e8, "Pa"),
+        "tank_pressure_pa": (0.0, 1e8, "Pa"),
+        "relief_pressure_pa": (1e6, 1e8, "Pa"),
+        "valve_rated_flow_m3_s": (1e-6, 0.1, "m^3/s"),
+        "valve_rated_dp_pa": (1e4, 1e8, "Pa"),
+        "valve_time_constant_s": (1e-4, 10.0, "s"),
+    }),
+})
+
+
+def _shown(value: Any) -> str:
+    """repr, except for an integer too long to print usefully (or at all:
+    Python refuses to print one of more than 4300 digits)."""
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) >= 10**20:
+        sign = "a negative" if value < 0 else "an"
+        try:
+            return f"{sign} integer of {len(str(abs(value)))} digits"
+        except ValueError:  # beyond sys.get_int_max_str_digits()
+            return f"{sign} integer of about {int(abs(value).bit_length() * math.log10(2)) + 1} digits"
+    return repr(value)
+
+
 def _problem(source: str, section: str, key: str | None, text: str, value: Any = dataclasses.MISSING) -> str:
     where = f"[{section}]" if key is None else f"[{section}] {key}"
-    got = "" if value is dataclasses.MISSING else f" (got {value!r})"
+    got = "" if value is dataclasses.MISSING else f" (got {_shown(value)})"
     return f"{source}: {where}: {text}{got}"
 
 
-def _check_value(spec: _Key, value: Any) -> tuple[Any, str | None]:
+def _bound_problem(bounds: tuple[float, float, str], value: float | int) -> str | None:
+    low, high, unit = bounds
+    if low <= value <= high:
+        return None
+    unit = f" {unit}" if unit else ""
+    side = f"at most {high:g}" if value > high else f"at least {low:g}"
+    return f"must be {side}{unit} (plausibility bounds {low:g} ... {high:g}{unit})"
+
+
+def _check_value(spec: _Key, value: Any, bounds: tuple[float, float, str]) -> tuple[Any, str | None]:
     """Return (normalised value, problem text or None)."""
     if spec.kind == "str":
-        return (value, None) if isinstance(value, str) else (value, "must be a string")
+        if not isinstance(value, str):
+            return value, "must be a string"
+        if not value.isprintable():  # no line breaks or control characters
+            return value, "must be a single line of printable text"
+        return value, _bound_problem(bounds, len(value))
     # bool is a subclass of int in Python but never a number in a datasheet.
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         return value, ("must be an integer" if spec.kind == "int" else "must be a number")
     if spec.kind == "int":
         if not isinstance(value, int):
             return value, "must be an integer (write it without a decimal point)"
-        return (value, None) if value >= 1 else (value, "must be an integer >= 1")
-    number = float(value)
-    if not math.isfinite(number):
+        if value < 1:
+            return value, "must be an integer >= 1"
+        return int(value), _bound_problem(bounds, value)
+    # An int is compared as it is (exact, any size); float() only once it is
+    # within the bounds, where it is exact (every bound is below 2**53).
+    if isinstance(value, float) and not math.isfinite(value):
         return value, "must be finite"
-    if spec.rule == "positive" and not number > 0.0:
+    if spec.rule == "positive" and not value > 0:
         return value, "must be positive"
-    if spec.rule == "nonneg" and not number >= 0.0:
+    if spec.rule == "nonneg" and not value >= 0:
         return value, "must be >= 0"
-    if spec.rule == "efficiency" and not 0.0 < number <= 1.0:
+    if spec.rule == "efficiency" and not 0 < value <= 1:
         return value, "must satisfy 0 < x <= 1"
-    return number, None
+    problem = _bound_problem(bounds, value)
+    if problem is not None:
+        return value, problem
+    return float(value), None
 
 
 def _cross_checks(source: str, v: dict[str, dict[str, Any]]) -> list[str]:
@@ -334,7 +478,7 @@ def parse_datasheet(mapping: Mapping[str, Any], source: str = "<datasheet>") -> 
         parsed: dict[str, Any] = {}
         for key, spec in keys.items():
             if key in content:
-                value, text = _check_value(spec, content[key])
+                value, text = _check_value(spec, content[key], PLAUSIBLE_BOUNDS[section][key])
                 if text is not None:
                     problems.append(_problem(source, section, key, text, content[key]))
                     continue
@@ -364,6 +508,11 @@ def load_datasheet(path: str | Path) -> Datasheet:
     except UnicodeDecodeError as exc:
         raise DatasheetError(f"{source}: not UTF-8 ({exc})") from None
     except tomllib.TOMLDecodeError as exc:
+        raise DatasheetError(f"{source}: invalid TOML ({exc})") from None
+    except RecursionError:
+        raise DatasheetError(f"{source}: invalid TOML (arrays or tables nested too deeply)") from None
+    except ValueError as exc:
+        # tomllib lets Python's int() refuse an integer of more than 4300 digits.
         raise DatasheetError(f"{source}: invalid TOML ({exc})") from None
     return parse_datasheet(mapping, source)
 
@@ -416,7 +565,7 @@ def with_values(ds: Datasheet, changes: Mapping[str, float | int | str]) -> Data
 
 
 __all__ = [
-    "DatasheetError", "MachineInfo", "UpperCarriage", "Boom", "Cable", "Grab", "SlewDrive",
+    "DatasheetError", "PLAUSIBLE_BOUNDS", "MachineInfo", "UpperCarriage", "Boom", "Cable", "Grab", "SlewDrive",
     "LuffDrive", "Datasheet", "load_datasheet", "parse_datasheet", "save_datasheet",
     "flat_values", "with_values",
 ]

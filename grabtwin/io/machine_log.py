@@ -14,7 +14,8 @@ column and, where there is one, the first bad row as "row <1-based data row>
   parts in name order, concatenated, read as one file.
 - Header: a name may carry its unit as `name[unit]`; the unit must be one of
   the accepted units (grabtwin.io.units) and, for a listed column, one of its
-  quantity (slew_angle[m] is an error); two headers that give the same bare
+  quantity (slew_angle[m] is an error); empty brackets (time[]) are an error,
+  not the SI unit (that is the bare name); two headers that give the same bare
   name (slew_angle, slew_angle[deg]) are an error.
 - Required columns: time, slew_angle, luff_angle, cable_length.
 - Every cell of a listed column is a number; empty cells are allowed only in
@@ -23,7 +24,13 @@ column and, where there is one, the first bad row as "row <1-based data row>
   LogDropoutWarning naming file, column, count and the first rows.
 - Every value of a listed column is finite (the spec demands it for the
   required columns; a NaN or inf elsewhere would poison replay and
-  calibration just the same, and a dropout is an empty cell, not "nan").
+  calibration just the same, and a dropout is an empty cell, not "nan"),
+  also once converted to SI (1e308 bar is not a pressure: it overflows);
+  the step between two times is finite too.
+- Parquet integer columns: a listed one is read exactly or refused (an
+  integer beyond 2**53 that a float64 does not hold exactly is an error
+  naming the column and row); an unlisted one whose integers a float64 does
+  not hold exactly is kept exactly, as their text.
 - Valve commands lie in -1 ... 1 (-100 ... 100 in %).
 - time strictly increases; a step longer than max_gap_periods median sample
   periods is a gap: LogError (with `.gap`) naming the row and both times. A
@@ -40,6 +47,7 @@ every cell is a number, otherwise the strings.
 from __future__ import annotations
 
 import csv
+import errno
 import json
 import math
 import re
@@ -58,6 +66,7 @@ from grabtwin.io.units import (
     REQUIRED_COLUMNS,
     UNIT_FACTORS,
     VALVE_COLUMNS,
+    si_unit,
 )
 
 # Every column the contract lists, in the spec's table order (the one name
@@ -160,6 +169,9 @@ class _Cells:
     empty: np.ndarray | None = None
     type_name: str | None = None      # Parquet type that is neither numeric nor text
     text_at: Callable[[int], str] | None = None   # cell text for messages when `values` came parsed
+    # A Parquet integer column with a value that a float64 does not hold
+    # exactly: (first such row, its value, the column as exact text).
+    inexact: tuple[int, int, np.ndarray] | None = None
 
 
 def _strict_float(cell: str) -> float:
@@ -205,6 +217,9 @@ def _parse_header(source: str, headers: Sequence[str]) -> tuple[list[str], list[
             if match is None:
                 raise LogError(f"{source}: column {header!r}: malformed unit brackets (write name[unit])")
             name, unit = match["name"].strip(), match["unit"].strip()
+            if not unit:
+                raise LogError(f"{source}: column {header!r}: empty unit brackets "
+                               f"(write name[unit], or the bare name for the SI unit)")
         else:
             name, unit = header, ""
         if not name:
@@ -261,6 +276,14 @@ def _finish(
                 raise LogError(f"{where}: type {cell.type_name} is not numeric")
             columns[name] = cell.values
             continue
+        if cell.inexact is not None:
+            row, integer, text = cell.inexact
+            if quantity is not None:
+                raise LogError(f"{where} {label(row)}: integer {integer} is not exactly representable "
+                               f"as a 64-bit float (beyond 2**53); write the column as float64")
+            # Not a listed column: kept exactly, as the text of its integers.
+            columns[name] = text
+            continue
         if cell.text is not None:
             values, empty, bad = _parse_text(cell.text, allow_empty)
             if bad is not None:
@@ -298,12 +321,30 @@ def _finish(
                 raise LogError(f"{where} {label(i)}: valve command {float(values[i])!r} outside "
                                f"-{limit:g} ... {limit:g}{' ' + unit if unit else ''}")
         if factor != 1.0:
-            values = values * factor
+            with np.errstate(over="ignore"):
+                converted = values * factor
+            overflow = ~np.isfinite(converted) & ~empty
+            if overflow.any():
+                i = int(np.argmax(overflow))
+                if cell.text is not None:
+                    shown = cell.text[i].strip()
+                elif cell.text_at is not None:
+                    shown = cell.text_at(i).strip()
+                else:
+                    shown = repr(float(values[i]))
+                raise LogError(f"{where} {label(i)}: value {shown} {unit} overflows to infinity "
+                               f"in {si_unit(quantity)} (beyond the largest 64-bit float)")
+            values = converted
         if name in PRESSURE_COLUMNS:
             dropouts[name] = np.flatnonzero(empty)
         columns[name] = values
     time = columns["time"]
-    steps = np.diff(time)
+    with np.errstate(over="ignore"):
+        steps = np.diff(time)
+    if not np.isfinite(steps).all():
+        k = int(np.argmax(~np.isfinite(steps)))
+        raise LogError(f"{source}: column 'time' {label(k + 1)}: the step from {float(time[k])!r} s to "
+                       f"{float(time[k + 1])!r} s overflows a 64-bit float")
     if not (steps > 0.0).all():
         k = int(np.argmax(~(steps > 0.0)))
         raise LogError(f"{source}: column 'time' {label(k + 1)}: time {float(time[k + 1])!r} s is not after "
@@ -429,7 +470,20 @@ def _parquet_cells(column) -> _Cells:
     import pyarrow.compute as pc
 
     kind = column.type
-    if pa.types.is_integer(kind) or pa.types.is_floating(kind):
+    if pa.types.is_integer(kind):
+        empty = np.asarray(column.is_null().to_numpy(zero_copy_only=False), dtype=bool)
+        integers = np.asarray(pc.fill_null(column, 0).to_numpy(zero_copy_only=False))
+        values = integers.astype(np.float64)
+        # Beyond 2**53 a float64 holds only some integers: check those exactly
+        # (in Python ints, which neither overflow nor round).
+        for i in np.flatnonzero(np.abs(values) >= 2.0**53):
+            integer = int(integers[i])
+            if int(values[i]) != integer:
+                text = np.asarray(["" if e else str(v) for v, e in zip(integers.tolist(), empty)], dtype=str)
+                return _Cells(values=values, empty=empty, inexact=(int(i), integer, text))
+        values[empty] = np.nan
+        return _Cells(values=values, empty=empty)
+    if pa.types.is_floating(kind):
         empty = column.is_null().to_numpy(zero_copy_only=False)
         values = pc.fill_null(column.cast(pa.float64()), float("nan")).to_numpy(zero_copy_only=False)
         return _Cells(values=np.array(values, dtype=np.float64), empty=np.asarray(empty, dtype=bool))
@@ -460,7 +514,7 @@ def read_parquet_table(path: str | Path):
     elif p.is_file():
         parts = [p]
     else:
-        raise FileNotFoundError(f"{source}: no such file")
+        raise FileNotFoundError(errno.ENOENT, "no such file or directory", source)
     tables = []
     for part in parts:
         where = source if part is p else f"{source}: part {part.name}"

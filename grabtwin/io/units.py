@@ -64,8 +64,3 @@ RATE_COLUMN: Mapping[str, str] = MappingProxyType(
 def si_unit(quantity: str) -> str:
     """SI unit of `quantity`, the one a column without brackets is in."""
     return next(iter(UNIT_FACTORS[quantity]))
-
-
-def si_factor(quantity: str, unit: str) -> float:
-    """Factor from `unit` to SI for `quantity`; KeyError if the unit does not fit."""
-    return UNIT_FACTORS[quantity][unit]
