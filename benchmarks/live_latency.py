@@ -8,8 +8,12 @@ core, as onboard) is fed the bundled 100 Hz sample looped by ``grabtwin
 stream`` at real time (×1, pinned to the other core) for --minutes of wall
 time; the figures are the runtime's own summary.json (lateness from the
 datagram's kernel receive timestamp to the twin having simulated up to its
-machine time; an overrun is lateness beyond the interval to the next sample)
-and its resident memory (VmRSS) 10 s after the start and at the end. Then
+machine time; an overrun is lateness beyond the interval to the next sample;
+the samples that arrived while the twin was being built at the first one are
+its start-up, reported apart)
+and its resident memory (VmRSS) after the warm-up (60 s, or a fifth of a shorter
+run: the first recording parts filled, the allocator's pools grown) and at
+the end. Then
 the memory run: one hour of machine time streamed at ×--memory-speed.
 --view adds a subscriber receiving the published results (a viewer's load on
 the twin: the publishing, not the drawing).
@@ -76,9 +80,11 @@ def run(name: str, hydraulics: str, backend: str, wall_s: float, speed: float, v
                                      "--speed", f"{speed:g}", "--loop"], stdout=subprocess.DEVNULL,
                                     preexec_fn=_pin(1))
         try:
-            time.sleep(10.0)
+            # Memory after the warm-up (the first recording parts filled, the
+            # allocator's pools grown), then at the end.
+            time.sleep(min(60.0, 0.2 * wall_s))
             rss_start = rss_mb(live.pid)
-            time.sleep(max(wall_s - 10.0, 0.0))
+            time.sleep(max(wall_s - min(60.0, 0.2 * wall_s), 0.0))
             rss_end = rss_mb(live.pid)
         finally:
             streamer.terminate()
@@ -109,15 +115,17 @@ def main() -> None:
         runs.append((args.hydraulics[0], 3600.0 / args.memory_speed, args.memory_speed))
     print(f"grabtwin live, {args.backend}, {args.log} looped at 100 Hz x speed, view={args.view}")
     print("| hydraulics | speed | wall [s] | accepted | lateness p50 [ms] | p99 [ms] | max [ms] | overruns "
-          "| RSS at 10 s [MB] | RSS at end [MB] | growth [MB] | simulated [s] |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|", flush=True)
+          "| start-up [ms] (samples waiting, their max lateness [ms]) "
+          "| RSS after warm-up [MB] | RSS at end [MB] | growth [MB] | simulated [s] |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|", flush=True)
     rows = []
     for hydraulics, wall_s, speed in runs:  # each row as it is done: a long run's figures are not lost
         r = run(args.log, hydraulics, args.backend, wall_s, speed, args.view)
         rows.append(r)
         print(f"| {r['hydraulics']} | x{r['speed']:g} | {r['wall_s_streamed']:.0f} | {r['accepted']} "
               f"| {r['lateness_p50_s'] * 1e3:.3f} | {r['lateness_p99_s'] * 1e3:.3f} | {r['lateness_max_s'] * 1e3:.1f} "
-              f"| {r['overruns']} | {r['rss_start_mb']:.1f} | {r['rss_end_mb']:.1f} "
+              f"| {r['overruns']} | {r['startup_s'] * 1e3:.0f} ({r['startup_samples']}, "
+              f"{r['startup_lateness_max_s'] * 1e3:.0f}) | {r['rss_start_mb']:.1f} | {r['rss_end_mb']:.1f} "
               f"| {r['rss_end_mb'] - r['rss_start_mb']:+.1f} | {r['simulated_s']:.0f} |", flush=True)
     print(json.dumps(rows))
 

@@ -129,8 +129,11 @@ def test_mujoco_grab_is_read_at_the_state_of_its_joints(ds):
     twin.close()
 
 
-def test_no_compiler_means_the_python_loop(ds, monkeypatch):
-    monkeypatch.setattr(kernel.shutil, "which", lambda name: None)
+def test_no_compiler_and_no_cache_means_the_python_loop(ds, tmp_path, monkeypatch):
+    empty = tmp_path / "no-compiler-bin"
+    empty.mkdir()
+    monkeypatch.setenv("PATH", str(empty))
+    monkeypatch.setenv("GRABTWIN_CACHE_DIR", str(tmp_path / "empty-cache"))
     kernel.compiled_library.cache_clear()
     try:
         twin, slew, luff = _setup(ds, "pybullet", 1)
@@ -142,6 +145,26 @@ def test_no_compiler_means_the_python_loop(ds, monkeypatch):
         monkeypatch.undo()
         kernel.compiled_library.cache_clear()
     assert kernel.compiled_library() is not None
+
+
+def test_a_built_cache_needs_no_compiler(ds, tmp_path, monkeypatch):
+    # The onboard PC may carry no gcc: the loop built once is found by its
+    # source's key alone.
+    monkeypatch.setenv("GRABTWIN_CACHE_DIR", str(tmp_path / "cache"))
+    kernel.compiled_library.cache_clear()
+    try:
+        assert kernel.compiled_library() is not None  # built with gcc
+        empty = tmp_path / "no-compiler-bin"
+        empty.mkdir()
+        monkeypatch.setenv("PATH", str(empty))
+        kernel.compiled_library.cache_clear()
+        assert kernel.compiled_library() is not None
+        twin, slew, luff = _setup(ds, "mujoco", 1)
+        assert IdealLoop.available(twin, TorqueDrive(slew), TorqueDrive(luff))
+        twin.close()
+    finally:
+        monkeypatch.undo()
+        kernel.compiled_library.cache_clear()
 
 
 def test_only_ideal_drives_are_taken(ds):

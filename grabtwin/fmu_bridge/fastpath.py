@@ -13,15 +13,12 @@ used, so a built cache needs no compiler.
 from __future__ import annotations
 
 import ctypes
-import hashlib
-import os
-import shutil
 import struct
-import subprocess
-import tempfile
 from collections.abc import Sequence
 from functools import cache
 from pathlib import Path
+
+from grabtwin.native import cached_library
 
 _SOURCE = Path(__file__).with_name("exchange.c")
 # -ffp-contract=off: no fused multiply-add, so the scaling rounds exactly as
@@ -90,52 +87,14 @@ class Exchange:
 Fmi2Exchange = Exchange  # the name of the FMI 2.0-only original
 
 
-def _cache_dir() -> Path:
-    from grabtwin.fmus.build import default_cache_dir
-
-    return default_cache_dir() / "bridge"
-
-
-def _source_key() -> str:
-    return hashlib.sha256(_SOURCE.read_bytes() + " ".join(_FLAGS).encode()).hexdigest()[:16]
-
-
-def _build(directory: Path, source_key: str) -> Path | None:
-    """The library for this source: built by gcc, or (without a working gcc)
-    the one in the cache built for this source by any compiler."""
-    from grabtwin.fmus.build import find_cached
-
-    gcc = shutil.which("gcc")
-    version = None
-    if gcc is not None:
-        try:
-            version = subprocess.run([gcc, "--version"], capture_output=True, text=True, check=True).stdout
-        except (OSError, subprocess.CalledProcessError):
-            version = None
-    if version is None:
-        return find_cached(directory, f"exchange-{source_key}-", ".so")
-    target = directory / f"exchange-{source_key}-{hashlib.sha256(version.encode()).hexdigest()[:12]}.so"
-    if not target.exists():
-        directory.mkdir(parents=True, exist_ok=True)
-        # Build beside the target and rename: an interrupted build never
-        # leaves a half-written library under the final name.
-        fd, tmp = tempfile.mkstemp(prefix=".exchange-", suffix=".so", dir=directory)
-        os.close(fd)
-        try:
-            subprocess.run([gcc, *_FLAGS, str(_SOURCE), "-o", tmp], capture_output=True, check=True)
-            os.replace(tmp, target)
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-    return target
-
-
 @cache
 def _library():
+    target = cached_library(_SOURCE, _FLAGS, subdir="bridge")
+    if target is None:
+        return None
     try:
-        target = _build(_cache_dir().absolute(), _source_key())
-        return None if target is None else ctypes.CDLL(str(target))
-    except (OSError, subprocess.CalledProcessError):
+        return ctypes.CDLL(str(target))
+    except OSError:
         return None
 
 

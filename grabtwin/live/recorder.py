@@ -9,7 +9,7 @@ Layout of a recording directory DIR:
 
 Each table is a Parquet dataset directory (grabtwin.io.machine_log.read_log
 reads it as one log). The current part holds the rows of up to part_span_s
-of wall time and is rewritten whole at every flush, to a temporary name in
+of wall time (and at most PART_MAX_ROWS rows) and is rewritten whole at every flush, to a temporary name in
 the same directory, fsynced and renamed over the part: every file on disk is
 a complete Parquet file, there are few of them, and a crash (kill -9, power
 cut) loses only the rows since the last flush. Rewriting a part costs
@@ -134,10 +134,18 @@ class _Table:
         os.replace(tmp, final)
         _fsync_path(self.directory)
         self.unwritten = False
-        if time.monotonic() - self.part_started >= part_span_s:
+        if (time.monotonic() - self.part_started >= part_span_s
+                or sum(b.num_rows for b in self.batches) >= PART_MAX_ROWS):
             self.part += 1
             self.batches = []
             self.part_started = None
+
+
+# A part is also closed at this many rows: the current part is held in memory
+# to be rewritten at each flush, so at a fast stream (1 kHz, or a log played
+# at x12) a part of 60 s would hold 1e5 rows and more; 10,000 rows of the
+# widest table (~25 columns) are 2 MB.
+PART_MAX_ROWS = 10_000
 
 
 def _fits(typecode: str, value: Any) -> bool:

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import collections
 import math
-import queue
 import socket
 import struct
 import threading
@@ -73,15 +72,17 @@ class _Clock:
 
 
 class _Receiver:
-    """The UDP socket, drained by a thread of its own into a queue, with
-    the arrival time of each datagram.
+    """The UDP socket and a queue in front of it, with the arrival time of
+    each datagram (the kernel's receive timestamp).
 
     The kernel's buffer alone holds a few thousand datagrams (8 MB where the
     system allows it); a twin that falls behind a fast stream for longer
-    would lose samples there. The thread takes each datagram off the socket
-    as it comes (it needs the GIL only briefly, and the C loop and the
-    socket calls release it), so samples wait in the queue instead, up to
-    MAX_BACKLOG of them (about 100 s of a 1 kHz stream)."""
+    would lose samples there. So every call first takes all that waits on
+    the socket into the queue (non-blocking, a few us each), then hands out
+    the oldest: the loop comes back every sample, and samples wait in the
+    queue instead, up to MAX_BACKLOG of them (about 100 s of a 1 kHz
+    stream). One thread: a reader thread of its own would contend for the
+    GIL with the stepping at every datagram."""
 
     MAX_BACKLOG = 100_000
 
@@ -100,20 +101,17 @@ class _Receiver:
         except BaseException:
             self.sock.close()
             raise
-        self.sock.settimeout(MAX_WAIT_S)
         self._clock = clock
         self._anc = socket.CMSG_SPACE(16)
-        self._queue: queue.SimpleQueue[tuple[bytes, float]] = queue.SimpleQueue()
+        self._queue: collections.deque[tuple[bytes, float]] = collections.deque()
         self.overflowed = 0  # datagrams dropped because the backlog was full
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._drain, name="grabtwin-receiver", daemon=True)
-        self._thread.start()
 
     @property
     def address(self) -> tuple[str, int]:
         return self.sock.getsockname()[:2]
 
     def _read(self) -> tuple[bytes, float] | None:
+        """One datagram from the socket, None if none came within its timeout."""
         try:
             if not self._stamped:
                 data = self.sock.recv(RECV_BUFFER_BYTES)
@@ -127,33 +125,31 @@ class _Receiver:
                 return data, self._clock.of_ns(sec * 1_000_000_000 + nsec)
         return data, self._clock.now()
 
-    def _drain(self) -> None:
-        while not self._stop.is_set():
-            try:
-                got = self._read()
-            except OSError:  # the socket was closed under us: stopping
-                return
-            if got is None:
-                continue
-            if self._queue.qsize() >= self.MAX_BACKLOG:
-                self.overflowed += 1
-            else:
-                self._queue.put(got)
+    def _keep(self, got: tuple[bytes, float]) -> None:
+        if len(self._queue) >= self.MAX_BACKLOG:
+            self.overflowed += 1
+        else:
+            self._queue.append(got)
 
     def receive(self, timeout_s: float) -> tuple[bytes, float] | None:
-        """The next datagram and its arrival time, or None after timeout_s."""
-        try:
-            return self._queue.get(timeout=max(timeout_s, 0.0))
-        except queue.Empty:
-            return None
+        """The oldest datagram not yet taken and its arrival time, or None
+        when none came within timeout_s."""
+        self.sock.setblocking(False)
+        while (got := self._read()) is not None:
+            self._keep(got)
+        if not self._queue:
+            self.sock.settimeout(max(timeout_s, 0.0))
+            got = self._read()
+            if got is None:
+                return None
+            self._keep(got)
+        return self._queue.popleft() if self._queue else None
 
     @property
     def backlog(self) -> int:
-        return self._queue.qsize()
+        return len(self._queue)
 
     def close(self) -> None:
-        self._stop.set()
-        self._thread.join()
         self.sock.close()
 
 
@@ -241,7 +237,17 @@ class _LiveTwin:
             self.core = SteppingCore(self.twin, slew, luff, self.reference, t0=first.time)
             self.rows = _TwinRows(ds, self.core, recorder)
             self.core.observers.append(self.rows)
-            self.frequencies = SwingFrequencyMap.for_twin(ds, self.twin.model, luff0, options)
+            # The frequency map (~0.2 s) is built beside the stepping, not in
+            # its way: numpy's eigen solver runs without the GIL. The results
+            # carry no frequencies until it is there.
+            self.frequencies: SwingFrequencyMap | None = None
+            model = self.twin.model
+
+            def build_map():
+                self.frequencies = SwingFrequencyMap.for_twin(ds, model, luff0, options)
+
+            self._map_thread = threading.Thread(target=build_map, name="grabtwin-frequency-map", daemon=True)
+            self._map_thread.start()
         except BaseException:
             self.twin.close()
             raise
@@ -255,6 +261,7 @@ class _LiveTwin:
         return self.core.advance((sample.time,))
 
     def close(self) -> None:
+        self._map_thread.join()
         try:
             self.core.close()
         finally:
@@ -276,6 +283,10 @@ class LiveSummary:
     # and still waiting when the twin was stopped.
     overflowed: int = 0
     unprocessed: int = 0
+    # Building the twin at the first sample, and the samples that waited for it.
+    startup_s: float = math.nan
+    startup_samples: int = 0
+    startup_lateness_max_s: float = math.nan
 
     def as_dict(self) -> dict:
         return {
@@ -285,14 +296,38 @@ class LiveSummary:
             "simulated_s": self.simulated_s, "wall_s": self.wall_s, "stale_periods": self.stale_periods,
             "backend": self.backend, "hydraulics": self.hydraulics,
             "overflowed": self.overflowed, "unprocessed": self.unprocessed,
+            "startup_s": self.startup_s, "startup_samples": self.startup_samples,
+            "startup_lateness_max_s": self.startup_lateness_max_s,
         }
+
+
+def _prepare(options: ReplayOptions) -> None:
+    """The one-off costs paid before listening, not at the first sample:
+    the engine's module, the compiled loop (built or loaded from the cache)
+    and, on PyBullet, the lookup of its C client API."""
+    from grabtwin.twin import kernel
+
+    if options.backend == "pybullet":
+        import grabtwin.backends.pybullet.backend  # noqa: F401
+        if kernel.compiled_library() is not None:
+            kernel._bullet_api()
+    else:
+        import grabtwin.backends.mujoco.backend  # noqa: F401
+        kernel.compiled_library()
 
 
 def run_live(ds: Datasheet, options: LiveOptions, *, stop: threading.Event | None = None,
              ready=None) -> LiveSummary:
     """Run until ``stop`` is set or ``duration_s`` of wall time has passed;
-    ``ready(address)`` is called once the socket listens."""
+    ``ready(address)`` is called once the socket listens.
+
+    The twin is built at the first accepted sample (its cable length is the
+    model's); the samples that arrive while it is being built are its
+    start-up: their lateness is recorded (timing.parquet) and summed up in
+    the summary's ``startup_*`` figures, apart from the running twin's
+    lateness percentiles and overruns."""
     stop = stop or threading.Event()
+    _prepare(options.twin)
     clock = _Clock()
     recorder = Recorder(options.out_dir)  # first: it refuses a directory that holds a recording
     try:
@@ -306,6 +341,10 @@ def run_live(ds: Datasheet, options: LiveOptions, *, stop: threading.Event | Non
     live: _LiveTwin | None = None
     stepping_s = 0.0
     overruns = 0
+    built_at: float | None = None  # when the twin was built (at the first sample)
+    startup_s = math.nan
+    startup_samples = 0
+    startup_max = 0.0
     stale_periods = 0
     stale = False
     previous: tuple[float, float] | None = None  # (machine time, lateness) of the last accepted sample
@@ -333,11 +372,18 @@ def run_live(ds: Datasheet, options: LiveOptions, *, stop: threading.Event | Non
                         live = _LiveTwin(ds, options.twin, sample, recorder)
                     live.advance(sample)  # its observer records the simulated rows
                     done = clock.now()
+                    if built_at is None:
+                        built_at = done
+                        startup_s = done - t_start
                     stepping_s += done - t_start
                     late = done - arrival
-                    lateness.add(done, late)
-                    if previous is not None and previous[1] > sample.time - previous[0]:
-                        overruns += 1
+                    if arrival <= built_at:  # waited for the twin to be built
+                        startup_samples += 1
+                        startup_max = max(startup_max, late)
+                    else:
+                        lateness.add(done, late)
+                        if previous is not None and previous[1] > sample.time - previous[0]:
+                            overruns += 1
                     previous = (sample.time, late)
                     recorder.append_sample(sample)
                     recorder.append_timing(sample.seq, sample.time, arrival, done)
@@ -365,6 +411,7 @@ def run_live(ds: Datasheet, options: LiveOptions, *, stop: threading.Event | Non
             real_time_factor=stepping_s / simulated if simulated > 0 else math.nan, simulated_s=simulated,
             wall_s=wall, stale_periods=stale_periods, backend=options.twin.backend,
             hydraulics=options.twin.hydraulics, overflowed=receiver.overflowed, unprocessed=receiver.backlog,
+            startup_s=startup_s, startup_samples=startup_samples, startup_lateness_max_s=startup_max,
         )
         try:
             recorder.close(summary.as_dict())
@@ -386,7 +433,7 @@ def _result(seq: int, status: str, live: _LiveTwin | None, row: dict[str, float]
     result = {"seq": seq, "time": None if live is None else live.core.time, "status": status}
     for name in RESULT_STATE:
         result[name] = row.get(name)
-    if live is not None and row:
+    if live is not None and row and live.frequencies is not None:
         result["freq_tangential"], result["freq_radial"] = live.frequencies.at(row["cable_length"], row["luff_angle"])
     else:
         result["freq_tangential"] = result["freq_radial"] = None

@@ -20,26 +20,22 @@ also the fallback where no compiler is found (tests/test_kernel.py).
   table simply keeps the Python loop.
 
 Built by gcc into the cache (``$GRABTWIN_CACHE_DIR`` or ``~/.cache/grabtwin``),
-keyed by the source, the compiler and the flags, as grabtwin.fmu_bridge's
-exchange is.
+keyed by the source, the flags and the compiler, and usable from there
+without a compiler (grabtwin.native), as grabtwin.fmu_bridge's exchange is.
 """
 
 from __future__ import annotations
 
 import ctypes
-import hashlib
 import mmap
-import os
-import shutil
 import struct
-import subprocess
-import tempfile
 from functools import cache
 from pathlib import Path
 
 import numpy as np
 
 from grabtwin.model.urdf import GRAB_LINK
+from grabtwin.native import cached_library
 from grabtwin.twin import forces
 from grabtwin.twin.controller import Pid
 from grabtwin.twin.drives import TorqueDrive
@@ -65,36 +61,16 @@ _BULLET_FUNCTIONS = (
 )
 
 
-def _cache_dir() -> Path:
-    from grabtwin.fmus.build import default_cache_dir
-
-    return default_cache_dir() / "kernel"
-
-
 @cache
 def compiled_library():
-    """The compiled loops (ctypes.CDLL), or None if they cannot be built here."""
-    gcc = shutil.which("gcc")
-    if gcc is None:
+    """The compiled loops (ctypes.CDLL), or None if they cannot be built or
+    found here (grabtwin.native)."""
+    target = cached_library(_SOURCE, _FLAGS, _LIBS, subdir="kernel")
+    if target is None:
         return None
     try:
-        version = subprocess.run([gcc, "--version"], capture_output=True, text=True, check=True).stdout
-        key = hashlib.sha256(_SOURCE.read_bytes() + version.encode() + " ".join(_FLAGS + _LIBS).encode()).hexdigest()[:20]
-        target = _cache_dir() / f"kernel-{key}.so"
-        if not target.exists():
-            target.parent.mkdir(parents=True, exist_ok=True)
-            # Build beside the target and rename: an interrupted build never
-            # leaves a half-written library under the final name.
-            fd, tmp = tempfile.mkstemp(suffix=".so", dir=target.parent)
-            os.close(fd)
-            try:
-                subprocess.run([gcc, *_FLAGS, str(_SOURCE), "-o", tmp, *_LIBS], capture_output=True, check=True)
-                os.replace(tmp, target)
-            finally:
-                if os.path.exists(tmp):
-                    os.unlink(tmp)
         lib = ctypes.CDLL(str(target))
-    except (OSError, subprocess.CalledProcessError):
+    except OSError:
         return None
     vp, lp = ctypes.c_void_p, ctypes.c_long
     lib.grabtwin_bullet_run.argtypes = (vp, vp, vp, vp, vp, vp, vp, vp, lp)

@@ -90,24 +90,24 @@ class CausalReference:
         self.t0, self.dt = float(t0), float(dt)
         self._phi, self._g0, self._g1 = _butterworth_foh(cutoff_hz, dt)
         self._samples: list[tuple[float, float, float, float]] = []  # (t, slew, luff, cable), the last two
-        self._x: np.ndarray | None = None  # (2, 2): (angle, rate) of slew and luff at step self._i
-        self._u: np.ndarray | None = None  # filter input at step self._i
+        self._x: list[list[float]] | None = None  # (angle, rate) of slew and of luff at step self._i
+        self._u: list[float] | None = None  # filter inputs (slew, luff) at step self._i
         self._i = 0
 
     def push(self, t: float, slew: float, luff: float, cable: float, *,
              slew_rate: float = math.nan, luff_rate: float = math.nan) -> None:
         """An accepted sample (machine time increasing)."""
         if self._x is None:
-            self._x = np.array([[slew, slew_rate if math.isfinite(slew_rate) else 0.0],
-                                [luff, luff_rate if math.isfinite(luff_rate) else 0.0]])
-            self._u = np.array([slew, luff])
+            self._x = [[float(slew), float(slew_rate) if math.isfinite(slew_rate) else 0.0],
+                       [float(luff), float(luff_rate) if math.isfinite(luff_rate) else 0.0]]
+            self._u = [float(slew), float(luff)]
         self._samples = [*self._samples[-1:], (float(t), float(slew), float(luff), float(cable))]
 
     def start(self) -> tuple[float, float, float, float]:
         """Slew angle and rate, luff angle and rate at the first sample."""
         if self._x is None:
             raise RuntimeError("CausalReference: no sample pushed yet")
-        (s, sr), (l, lr) = self._x.tolist()
+        (s, sr), (l, lr) = self._x
         return s, sr, l, lr
 
     def _input(self, t: float) -> tuple[float, float, float]:
@@ -119,26 +119,31 @@ class CausalReference:
         s = self._samples
         if len(s) == 1:
             return s[-1][1:]
-        (ta, *a), (tb, *b) = s
+        (ta, a0, a1, a2), (tb, b0, b1, b2) = s
         f = max(0.0, min((t - ta) / (tb - ta), 1.0 + 1.5 * self.dt / (tb - ta)))
-        return tuple(x + f * (y - x) for x, y in zip(a, b))
+        return a0 + f * (b0 - a0), a1 + f * (b1 - a1), a2 + f * (b2 - a2)
 
     def steps(self, i0: int, i1: int) -> np.ndarray:
         if self._x is None:
             raise RuntimeError("CausalReference: no sample pushed yet")
         if i0 != self._i:
             raise ValueError(f"CausalReference: steps asked from {i0}, the filter is at step {self._i}")
-        out = np.empty((i1 - i0, REFERENCE_WIDTH))
-        phi, g0, g1, dt = self._phi, self._g0, self._g1, self.dt
-        x, u = self._x, self._u
-        for j in range(i1 - i0):
-            t = self.t0 + (i0 + j) * dt
-            out[j, 0], out[j, 1] = x[0]
-            out[j, 2], out[j, 3] = x[1]
-            *u_next, cable = self._input(t + dt)
-            out[j, 4] = self._input(t)[2]
-            u_next = np.array(u_next)
-            x = x @ phi.T + np.outer(u, g0) + np.outer((u_next - u) / dt, g1)
-            u = u_next
-        self._x, self._u, self._i = x, u, i1
-        return out
+        # Plain floats: a live sample takes a few steps, where numpy's
+        # per-call cost would outweigh the arithmetic tenfold.
+        (p00, p01), (p10, p11) = self._phi.tolist()
+        g00, g01 = self._g0.tolist()
+        g10, g11 = self._g1.tolist()
+        dt, t0 = self.dt, self.t0
+        (sy, sv), (ly, lv) = self._x
+        su, lu = self._u
+        rows = []
+        cable = self._input(t0 + i0 * dt)[2]
+        for i in range(i0, i1):
+            su_next, lu_next, cable_next = self._input(t0 + (i + 1) * dt)
+            rows.append((sy, sv, ly, lv, cable))
+            sd, ld = (su_next - su) / dt, (lu_next - lu) / dt
+            sy, sv = p00 * sy + p01 * sv + g00 * su + g10 * sd, p10 * sy + p11 * sv + g01 * su + g11 * sd
+            ly, lv = p00 * ly + p01 * lv + g00 * lu + g10 * ld, p10 * ly + p11 * lv + g01 * lu + g11 * ld
+            su, lu, cable = su_next, lu_next, cable_next
+        self._x, self._u, self._i = [[sy, sv], [ly, lv]], [su, lu], i1
+        return np.array(rows, dtype=float).reshape(-1, REFERENCE_WIDTH)
