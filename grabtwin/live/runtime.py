@@ -377,14 +377,16 @@ def run_live(ds: Datasheet, options: LiveOptions, *, stop: threading.Event | Non
                         startup_s = done - t_start
                     stepping_s += done - t_start
                     late = done - arrival
+                    # An overrun is the previous sample's: later than the interval to this one.
+                    if previous is not None and previous[1] > sample.time - previous[0]:
+                        overruns += 1
                     if arrival <= built_at:  # waited for the twin to be built
                         startup_samples += 1
                         startup_max = max(startup_max, late)
+                        previous = None
                     else:
                         lateness.add(done, late)
-                        if previous is not None and previous[1] > sample.time - previous[0]:
-                            overruns += 1
-                    previous = (sample.time, late)
+                        previous = (sample.time, late)
                     recorder.append_sample(sample)
                     recorder.append_timing(sample.seq, sample.time, arrival, done)
                     last_accept_wall = done
