@@ -270,3 +270,14 @@ def test_a_twin_that_falls_behind_catches_up_without_dropping(tmp_path):
     assert rec.summary["overruns"] > 0  # it did fall behind
     assert rec.summary["lateness_max_s"] > 0.1
     np.testing.assert_array_equal(rec.timing["seq"], np.arange(n))
+
+
+def test_the_lateness_window_stays_bounded_without_a_subscriber():
+    # It used to be trimmed only when a result was published: a twin with
+    # no --publish kept every sample's lateness (36 MB an hour at 100 Hz).
+    from grabtwin.live.runtime import LATENESS_WINDOW_S, _Lateness
+
+    lat = _Lateness()
+    for k in range(50_000):
+        lat.add(k * 1e-3, 1e-3)  # 50 s of a 1 kHz stream
+    assert len(lat._recent) <= LATENESS_WINDOW_S / 1e-3 + 1

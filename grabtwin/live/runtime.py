@@ -171,6 +171,14 @@ class _Lateness:
         self._counts[int(np.searchsorted(self.EDGES, lateness_s))] += 1
         self.max = max(self.max, lateness_s)
         self._recent.append((done_s, lateness_s))
+        self._forget(done_s)
+
+    def _forget(self, now_s: float) -> None:
+        """Drop what is older than the window (here, not only when a result
+        is published: a twin without a subscriber must not grow)."""
+        recent = self._recent
+        while recent and recent[0][0] < now_s - LATENESS_WINDOW_S:
+            recent.popleft()
 
     def percentile(self, q: float) -> float:
         """The q-th percentile of all lateness so far (the geometric middle
@@ -191,8 +199,7 @@ class _Lateness:
         return {"p50": self.percentile(50), "p99": self.percentile(99), "max": self.max}
 
     def recent_p99(self, now_s: float) -> float:
-        while self._recent and self._recent[0][0] < now_s - LATENESS_WINDOW_S:
-            self._recent.popleft()
+        self._forget(now_s)
         if not self._recent:
             return math.nan
         return float(np.percentile([x for _, x in self._recent], 99))
