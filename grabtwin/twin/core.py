@@ -123,10 +123,6 @@ class SteppingCore:
         """Machine time up to which the twin has simulated."""
         return self.t0 + self.i * self.dt
 
-    def step_index(self, t: float) -> int:
-        """The step nearest to machine time t."""
-        return int(round((t - self.t0) / self.dt))
-
     def advance(self, sample_times: Sequence[float] | np.ndarray) -> Frames:
         """Record one row at each sample time (increasing) and simulate up to
         the last one. A sample whose nearest step has already been taken is
