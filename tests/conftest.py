@@ -26,6 +26,25 @@ from grabtwin.io.machine_log import read_log
 
 SAMPLE_DIR = Path(__file__).resolve().parents[1] / "grabtwin" / "data" / "sample"
 SAMPLES = ("sample-01-slew90-L05", "sample-02-slew90-L12", "sample-03-luff-slew-L08")
+FIXTURES = Path(__file__).resolve().parent / "fixtures"
+# A supplier's slew drive in Python: the one examples/ couples is the tests' too.
+SUPPLIER_SLEW_SCRIPT = Path(__file__).resolve().parents[1] / "examples" / "supplier_slew_drive.py"
+
+
+def package_fmu(tool: str, script: Path, dest: Path) -> Path:
+    """A slave script packaged as an FMU by pythonfmu / pythonfmu3, in a
+    subprocess so the builder's sys.path and imports stay out of this process."""
+    import subprocess
+    import sys
+
+    work = dest / "src"
+    work.mkdir(parents=True, exist_ok=True)
+    shutil.copy(script, work / script.name)
+    subprocess.run([sys.executable, "-m", tool, "build", "-f", str(work / script.name), "-d", str(dest)],
+                   check=True, capture_output=True, text=True, timeout=120)
+    fmus = sorted(dest.glob("*.fmu"))
+    assert len(fmus) == 1, fmus
+    return fmus[0]
 
 _CACHE_ENV = "GRABTWIN_CACHE_DIR"
 _saved_cache_env: list[str | None] = []

@@ -13,8 +13,6 @@ any wrong unit factor, which is at least 1e-3 off).
 import math
 import re
 import shutil
-import subprocess
-import sys
 import zipfile
 from pathlib import Path
 
@@ -22,38 +20,23 @@ import fmpy.fmi2
 import fmpy.fmi3
 import pytest
 
+from conftest import FIXTURES, SUPPLIER_SLEW_SCRIPT, package_fmu
 from grabtwin.fmu_bridge import FmuCoupling, FmuError, FmuMappingError, load_mapping
 from grabtwin.io.datasheet import flat_values, load_datasheet
 
-FIXTURES = Path(__file__).parent / "fixtures"
 SAMPLE_DATASHEET = Path(__file__).parents[1] / "grabtwin" / "data" / "sample" / "sample-01-slew90-L05.toml"
 DT = 1e-3
 RTOL = 1e-9
 
 
-def build_fmu(tool: str, script: str, dest: Path) -> Path:
-    """Package a fixture slave with pythonfmu / pythonfmu3, in a subprocess so the
-    builder's sys.path and module imports stay out of this process."""
-    work = dest / "src"
-    work.mkdir(parents=True, exist_ok=True)
-    shutil.copy(FIXTURES / script, work / script)
-    subprocess.run(
-        [sys.executable, "-m", tool, "build", "-f", str(work / script), "-d", str(dest)],
-        check=True, capture_output=True, text=True, timeout=120,
-    )
-    fmus = sorted(dest.glob("*.fmu"))
-    assert len(fmus) == 1, fmus
-    return fmus[0]
-
-
 @pytest.fixture(scope="module")
 def supplier_slew_fmu(tmp_path_factory) -> Path:
-    return build_fmu("pythonfmu", "supplier_slew.py", tmp_path_factory.mktemp("supplier_slew"))
+    return package_fmu("pythonfmu", SUPPLIER_SLEW_SCRIPT, tmp_path_factory.mktemp("supplier_slew"))
 
 
 @pytest.fixture(scope="module")
 def failing_fmu(tmp_path_factory) -> Path:
-    return build_fmu("pythonfmu", "failing_drive.py", tmp_path_factory.mktemp("failing"))
+    return package_fmu("pythonfmu", FIXTURES / "failing_drive.py", tmp_path_factory.mktemp("failing"))
 
 
 @pytest.fixture(scope="module")
@@ -404,7 +387,7 @@ p2_0 = {{ twin = "p_luff_rod", unit = "bar" }}
 
 @pytest.fixture(scope="module")
 def luff3_fmu(tmp_path_factory) -> Path:
-    return build_fmu("pythonfmu3", "supplier_luff3.py", tmp_path_factory.mktemp("luff3"))
+    return package_fmu("pythonfmu3", FIXTURES / "supplier_luff3.py", tmp_path_factory.mktemp("luff3"))
 
 
 def test_fmi3_supplier_fmu(luff3_fmu, datasheet_values, tmp_path, instance_counter, exchange_path):

@@ -12,13 +12,12 @@ from __future__ import annotations
 
 import re
 import shutil
-import subprocess
-import sys
 import zipfile
 from pathlib import Path
 
 import pytest
 
+from conftest import FIXTURES, SUPPLIER_SLEW_SCRIPT, package_fmu
 from grabtwin import cli
 from grabtwin.fmu_bridge import FmuCoupling, FmuError, FmuMappingError, builtin_mapping_path, load_mapping
 from grabtwin.fmu_bridge import fastpath
@@ -26,7 +25,6 @@ from grabtwin.fmu_bridge.errors import FmuFileError
 from grabtwin.fmus import build
 from grabtwin.io.datasheet import flat_values, load_datasheet
 
-FIXTURES = Path(__file__).parent / "fixtures"
 SAMPLES = Path(__file__).parents[1] / "grabtwin" / "data" / "sample"
 DATASHEET = SAMPLES / "sample-01-slew90-L05.toml"
 LOG = SAMPLES / "sample-01-slew90-L05.csv"
@@ -34,25 +32,15 @@ DT = 1e-3
 START = {"p_slew_a": 5.0e6, "p_slew_b": 4.0e6}
 
 
-def package(tool: str, script: Path, dest: Path) -> Path:
-    """A fixture slave packaged by pythonfmu / pythonfmu3 (in a subprocess)."""
-    work = dest / "src"
-    work.mkdir(parents=True, exist_ok=True)
-    shutil.copy(script, work / script.name)
-    subprocess.run([sys.executable, "-m", tool, "build", "-f", str(work / script.name), "-d", str(dest)],
-                   check=True, capture_output=True, text=True, timeout=120)
-    (fmu,) = dest.glob("*.fmu")
-    return fmu
-
 
 @pytest.fixture(scope="module")
 def supplier_slew_fmu(tmp_path_factory) -> Path:
-    return package("pythonfmu", FIXTURES / "supplier_slew.py", tmp_path_factory.mktemp("supplier_slew"))
+    return package_fmu("pythonfmu", SUPPLIER_SLEW_SCRIPT, tmp_path_factory.mktemp("supplier_slew"))
 
 
 @pytest.fixture(scope="module")
 def failing_fmu(tmp_path_factory) -> Path:
-    return package("pythonfmu", FIXTURES / "failing_drive.py", tmp_path_factory.mktemp("failing"))
+    return package_fmu("pythonfmu", FIXTURES / "failing_drive.py", tmp_path_factory.mktemp("failing"))
 
 
 @pytest.fixture(scope="module")
@@ -436,7 +424,7 @@ def failing3_fmu(tmp_path_factory) -> Path:
     work = tmp_path_factory.mktemp("failing3")
     script = work / "failing3.py"
     script.write_text(FAILING3)
-    return package("pythonfmu3", script, work / "out")
+    return package_fmu("pythonfmu3", script, work / "out")
 
 
 @pytest.mark.parametrize("valve, message", [

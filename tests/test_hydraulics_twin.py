@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import SAMPLES, replayed, sample
+from conftest import SAMPLES, SUPPLIER_SLEW_SCRIPT, package_fmu, replayed, sample
 from grabtwin.io.datasheet import load_datasheet
 from grabtwin.io.machine_log import read_log, write_log
 from grabtwin.model.luff_geometry import lever_arm_m
@@ -19,7 +19,7 @@ from grabtwin.spectra import longest_free_segment, signal_components
 from grabtwin.twin.drives import FmuMappings
 from grabtwin.twin.pressures import annulus_area_m2, piston_area_m2
 from grabtwin.twin.replay import ReplayOptions, replay
-from test_fmu_bridge_coupling import SLEW_MAPPING, build_fmu
+from test_fmu_bridge_coupling import SLEW_MAPPING
 
 
 def _replay(name, backend, hydraulics, **kw):
@@ -101,7 +101,7 @@ SUPPLIER_MAPPING = SLEW_MAPPING.replace(
 def test_a_supplier_fmu_replaces_ours_through_a_mapping_file(tmp_path_factory, tmp_path):
     """Another toolchain's FMU (pythonfmu), other variable names, workshop
     units, a linear valve: coupled through a mapping file, no code change."""
-    fmu = build_fmu("pythonfmu", "supplier_slew.py", tmp_path_factory.mktemp("supplier"))
+    fmu = package_fmu("pythonfmu", SUPPLIER_SLEW_SCRIPT, tmp_path_factory.mktemp("supplier"))
     mapping = tmp_path / "supplier_slew.toml"
     (tmp_path / fmu.name).write_bytes(fmu.read_bytes())
     mapping.write_text(SUPPLIER_MAPPING.format(fmu=fmu.name, rate_sign="", effort_sign=""), encoding="utf-8")
