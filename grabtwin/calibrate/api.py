@@ -2,7 +2,8 @@
 
 A design of experiments over the factors (default: the packaged bands of
 grabtwin/calibrate/default_factors.toml), then a bounded Nelder-Mead
-refinement from the best design points, every evaluation recorded in
+refinement from the best design points (``refiner``: scipy's, the default,
+or optimistix's; BENCHMARKS.md compares them), every evaluation recorded in
 ``out/runs.sqlite`` as it finishes. Calling it again with the same inputs
 resumes from the store; a call whose inputs differ (datasheet, logs,
 factors, design, replay settings) is refused unless ``fresh=True`` discards
@@ -94,12 +95,13 @@ class CalibrationPlan:
     refine_budget: int
     executor: str  # "2 workers", "dask scheduler tcp://..."
     resumed_runs: int  # found in the store, not run again
+    refiner: str = "scipy"  # grabtwin.calibrate.refine.REFINERS
 
     def describe(self) -> str:
         """One line, as ``grabtwin calibrate`` prints it."""
         return (f"calibrating {len(self.factors)} factor(s) against {len(self.logs)} log(s) "
                 f"({', '.join(self.logs)}): {self.backend}, hydraulics {self.hydraulics}, "
-                f"{self.design} {self.design_runs} runs + refinement {self.refine_budget}, {self.executor}"
+                f"{self.design} {self.design_runs} runs + refinement {self.refine_budget} ({self.refiner}), {self.executor}"
                 + (f"; resuming {self.resumed_runs} stored run(s)" if self.resumed_runs else ""))
 
 
@@ -229,6 +231,22 @@ def _store_key(datasheet, log_paths, factors, design, runs, seed, options, objec
     )
 
 
+def _refine_settings(refiner: str | None, style: OptionStyle):
+    """RefineSettings for the chosen refiner; the optimistix one is imported here, so that a
+    missing jax/optimistix is an input error before the first run, not a failure after the design."""
+    from grabtwin.calibrate.refine import DEFAULT_REFINER, REFINERS, RefineSettings
+
+    name = DEFAULT_REFINER if refiner is None else refiner
+    if name not in REFINERS:
+        raise CalibrateInputError(f"{_name('refiner', style)} must be one of {', '.join(REFINERS)} (got {refiner!r})")
+    if name == "optimistix":
+        try:
+            import grabtwin.calibrate.refine_optimistix  # noqa: F401
+        except ImportError as exc:
+            raise CalibrateInputError(f"{_name('refiner', style)} optimistix: {exc}") from None
+    return RefineSettings(refiner=name)
+
+
 def _executor(workers: int | None, scheduler: str | None, style: OptionStyle):
     from grabtwin.calibrate.executors import DaskExecutor, LocalProcessExecutor
 
@@ -342,6 +360,7 @@ def calibrate(
     runs: int | None = None,
     levels: int | None = None,
     refine: int | None = None,
+    refiner: str | None = None,
     workers: int | None = None,
     scheduler: str | None = None,
     factors: str | Path | None = None,
@@ -360,7 +379,10 @@ def calibrate(
     as for ``grabtwin simulate``. ``design``: lhs (``runs`` points, default 10
     per factor, ``seed``) or factorial (``levels`` per factor, at most
     MAX_FACTORIAL_RUNS runs). ``refine``: refinement budget in evaluations
-    (0: none; default 10 per factor). ``workers``: local processes (default
+    (0: none; default 10 per factor). ``refiner``: the refinement's
+    Nelder-Mead, "scipy" or "optimistix" (default
+    grabtwin.calibrate.refine.DEFAULT_REFINER; a resumed refinement must keep
+    the refiner that made its runs). ``workers``: local processes (default
     one per available core; 1 runs in this process) or ``scheduler``: a
     dask.distributed address. ``factors``: a factor file (default: the
     packaged bands). ``progress``: True shows a bar on stderr; a callable gets
@@ -388,6 +410,7 @@ def calibrate(
     _check_count(n("runs"), runs, 1)
     _check_count(n("levels"), levels, 2)
     _check_count(n("refine"), refine, 0)
+    refine_settings = _refine_settings(refiner, style)
     _check_count(n("workers"), workers, 1)
     _check_count(n("seed"), seed, 0)
     fresh_hint = f"Rerun with {n('fresh')}" if style == "cli" else "Call again with fresh=True"
@@ -431,7 +454,7 @@ def calibrate(
     plan = CalibrationPlan(
         factors=tuple(chosen), dropped_factors=tuple(dropped), logs=tuple(r.name for r in recorded),
         backend=options.backend, hydraulics=options.hydraulics, design=design, design_runs=n_design - 1,
-        refine_budget=budget, executor=executor_label, resumed_runs=resumed,
+        refine_budget=budget, executor=executor_label, resumed_runs=resumed, refiner=refine_settings.refiner,
     )
     if on_start is not None:
         on_start(plan)
@@ -444,7 +467,7 @@ def calibrate(
             outcome = run_calibration(
                 objective, chosen, flat_values(ds), store=store, design=DESIGNS[design],
                 runs=n_runs, seed=seed, executor=executor, refine_evaluations=budget,
-                refine_starts=REFINE_STARTS, progress=clock,
+                refine_starts=REFINE_STARTS, refine_settings=refine_settings, progress=clock,
             )
             records = store.completed_runs()
     except StoreError as exc:
@@ -461,7 +484,8 @@ def calibrate(
         outcome=outcome, records=records, settings={
             "datasheet": ds.source if isinstance(datasheet, Datasheet) else str(datasheet), "logs": [str(p) for p in log_paths], "backend": options.backend,
             "hydraulics": options.hydraulics, "design": design, "design_runs": n_design - 1,
-            "seed": seed, "refine_budget": budget, "executor": executor_label,
+            "seed": seed, "refine_budget": budget,
+            "refiner": refine_settings.refiner, "executor": executor_label,
             "factors_file": None if factors is None else str(factors),
             "dropped_factors": [f.key for f in dropped],
         },

@@ -5,8 +5,9 @@
 1. the datasheet's ballpark values (phase 'initial', the reference to beat),
 2. every point of a design of experiments (phase 'doe'), in parallel through
    an executor,
-3. the points a bounded Nelder-Mead asks for, started from the best points
-   so far (phase 'refine'),
+3. the points a bounded Nelder-Mead (scipy's or optimistix's,
+   ``refine_settings.refiner``) asks for, started from the best points so
+   far (phase 'refine'),
 
 and records every evaluation in a RunStore the moment it finishes. Rerunning
 with the same store resumes: recorded evaluations are read back, never
@@ -277,6 +278,24 @@ def _refine_starts(store: RunStore, factors: Sequence[Factor], n: int) -> list[R
     return chosen
 
 
+def _claim_refiner(store: RunStore, refiner: str) -> None:
+    """Record which refiner makes the store's refinement runs; refuse another one once there are some.
+
+    A refinement resumes by replaying its trajectory from the stored costs;
+    another refiner's trajectory would mix its runs with the stored ones and
+    end unlike an uninterrupted calibration with either. The design runs do
+    not depend on the refiner, so it is not in the store key: switching
+    refiner before the refinement has started costs nothing.
+    """
+    stored = store.get_meta("refiner")
+    if stored is not None and stored != refiner and store.count("refine") > 0:
+        raise StoreError(
+            f"{store.path}: run store holds {store.count('refine')} refinement run(s) of the {stored} refiner, "
+            f"not {refiner}; resume with refiner {stored}."
+        )
+    store.set_meta("refiner", refiner)
+
+
 def run_calibration(
     objective: Callable[[dict[str, float]], tuple[float, Any]],
     factors: Sequence[Factor],
@@ -299,7 +318,9 @@ def run_calibration(
     'lhs' (``runs`` points, ``seed``) or 'full' (full factorial, ``runs`` None).
     ``executor``: default in-process. ``refine_evaluations``: budget of new
     evaluations of the refinement (0: no refinement), split over
-    ``refine_starts`` starts from the best points so far.
+    ``refine_starts`` starts from the best points so far;
+    ``refine_settings.refiner`` picks scipy's or optimistix's Nelder-Mead
+    (a StoreError if the store's refinement runs are the other one's).
     """
     factors = tuple(factors)
     if not factors:
@@ -350,6 +371,7 @@ def run_calibration(
 
     start_outcomes: list[StartOutcome] = []
     if refine_evaluations > 0:
+        _claim_refiner(store, refine_settings.refiner)
         start_runs = _refine_starts(store, factors, refine_starts)
         if start_runs:
             starts = [([f.to_unit(r.parameters[f.key]) for f in factors], _cost(r)) for r in start_runs]

@@ -3,7 +3,7 @@
     grabtwin calibrate DATASHEET LOG [LOG ...] --out DIR [--backend pybullet|mujoco]
         [--hydraulics none|slew|full] [--design lhs|factorial] [--runs N] [--levels L]
         [--workers N] [--scheduler ADDRESS] [--factors FILE.toml] [--refine N]
-        [--seed S] [--fresh]
+        [--refiner scipy|optimistix] [--seed S] [--fresh]
 
 What it does, what it writes and how the default sizes were chosen: see
 grabtwin.calibrate.api. This module parses the arguments, calls
@@ -79,6 +79,11 @@ def register(subparsers) -> None:
                         f"a factorial may have at most {MAX_FACTORIAL_RUNS} runs")
     p.add_argument("--refine", type=int, default=None, metavar="N",
                    help=f"refinement budget in evaluations, 0 for none (default {DEFAULT_REFINE_PER_FACTOR} per factor)")
+    # Not argparse choices: a bad value is the command's one-line input error
+    # (exit 2), named like the other options, and the list lives in refine.py.
+    p.add_argument("--refiner", default=None, metavar="scipy|optimistix",
+                   help="the refinement's Nelder-Mead: scipy's (default) or optimistix's (JAX); "
+                        "BENCHMARKS.md compares them")
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="local worker processes (default: one per available core; 1 runs in this process)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
@@ -109,7 +114,8 @@ def cmd_calibrate(args) -> int:
         result = calibrate(
             args.datasheet, args.logs, args.out, backend=args.backend, hydraulics=args.hydraulics,
             slew_mapping=args.slew_mapping, luff_mapping=args.luff_mapping, segments=args.segments,
-            design=args.design, runs=args.runs, levels=args.levels, refine=args.refine, workers=args.workers,
+            design=args.design, runs=args.runs, levels=args.levels, refine=args.refine, refiner=args.refiner,
+            workers=args.workers,
             scheduler=args.scheduler, factors=args.factors, seed=args.seed, fresh=args.fresh,
             progress=True, on_start=_print_plan, option_style="cli",
         )
