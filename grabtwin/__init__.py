@@ -52,6 +52,7 @@ _EXPORTS: dict[str, str] = {
     "replay": "grabtwin.twin.replay",
     "SimulationDiverged": "grabtwin.backends.base",
     # swing modes of the twin by linearisation
+    "ModeValues": "grabtwin.twin.swing_modes",
     "SwingFrequencyMap": "grabtwin.twin.swing_modes",
     "linear_swing_modes": "grabtwin.twin.swing_modes",
     # calibration
@@ -142,5 +143,5 @@ if TYPE_CHECKING:  # for type checkers and IDEs; never executed
     from grabtwin.twin.drives import FmuMappings
     from grabtwin.twin.machine import Twin
     from grabtwin.twin.replay import ReplayOptions, ReplayResult, replay
-    from grabtwin.twin.swing_modes import SwingFrequencyMap, linear_swing_modes
+    from grabtwin.twin.swing_modes import ModeValues, SwingFrequencyMap, linear_swing_modes
     from grabtwin.validation.api import CompareResult, ValidationResult, compare, validate

@@ -118,6 +118,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_simulate)
 
     # Commands that live with their subsystem register themselves.
+    from grabtwin.assist import modes_command
     from grabtwin.calibrate import command as calibrate_command
     from grabtwin.live import command as live_command
     from grabtwin.live import stream as stream_command
@@ -127,6 +128,7 @@ def build_parser() -> argparse.ArgumentParser:
     validation_commands.register(sub)
     live_command.register(sub)
     stream_command.register(sub)
+    modes_command.register(sub)
     # --debug also after the command name (grabtwin calibrate ... --debug); a
     # suppressed default leaves the global one in place when it is not given.
     for command_parser in sub.choices.values():

@@ -39,7 +39,7 @@ DOCUMENTED = {
     "compare": "grabtwin.validation.api", "validate": "grabtwin.validation.api",
     "run_live": "grabtwin.live.runtime", "LiveOptions": "grabtwin.live.runtime",
     "stream_log": "grabtwin.live.stream", "SwingFrequencyMap": "grabtwin.twin.swing_modes",
-    "linear_swing_modes": "grabtwin.twin.swing_modes",
+    "linear_swing_modes": "grabtwin.twin.swing_modes", "ModeValues": "grabtwin.twin.swing_modes",
 }
 
 
