@@ -1,7 +1,7 @@
 """Lateness and memory of ``grabtwin live`` fed a 100 Hz stream.
 
     python benchmarks/live_latency.py [--minutes 5] [--hydraulics none full] [--memory-speed 12]
-                                      [--backend pybullet] [--view]
+                                      [--backend pybullet] [--view] [--realtime [PRIORITY]]
 
 For each hydraulics mode: ``grabtwin live`` (its own process, pinned to one
 core, as onboard) is fed the bundled 100 Hz sample looped by ``grabtwin
@@ -16,7 +16,8 @@ run: the first recording parts filled, the allocator's pools grown) and at
 the end. Then
 the memory run: one hour of machine time streamed at ×--memory-speed.
 --view adds a subscriber receiving the published results (a viewer's load on
-the twin: the publishing, not the drawing).
+the twin: the publishing, not the drawing). --realtime runs the twin as
+``grabtwin live --realtime PRIORITY`` (SCHED_FIFO, memory locked).
 """
 
 from __future__ import annotations
@@ -60,11 +61,14 @@ def _drain(sock: socket.socket, stop: threading.Event, seen: list) -> None:
             pass
 
 
-def run(name: str, hydraulics: str, backend: str, wall_s: float, speed: float, view: bool) -> dict:
+def run(name: str, hydraulics: str, backend: str, wall_s: float, speed: float, view: bool,
+        realtime: int | None = None) -> dict:
     with tempfile.TemporaryDirectory(prefix="grabtwin-live-bench-") as tmp:
         out = Path(tmp) / "rec"
         args = [*CLI, "live", str(SAMPLES / f"{name}.toml"), "--listen", "127.0.0.1:0", "--out", str(out),
                 "--backend", backend, "--hydraulics", hydraulics, "--duration", f"{wall_s + 5:g}"]
+        if realtime is not None:
+            args += ["--realtime", str(realtime)]
         sub = stop = thread = None
         seen: list = []
         if view:
@@ -109,18 +113,21 @@ def main() -> None:
     ap.add_argument("--hydraulics", nargs="+", default=["none", "full"], choices=["none", "slew", "full"])
     ap.add_argument("--memory-speed", type=float, default=12.0, help="speed of the one-hour memory run (0: skip)")
     ap.add_argument("--view", action="store_true", help="a subscriber receives the published results")
+    ap.add_argument("--realtime", type=int, nargs="?", const=50, default=None, metavar="PRIORITY",
+                    help="the twin under SCHED_FIFO at PRIORITY (grabtwin live --realtime; default 50)")
     args = ap.parse_args()
     runs = [(h, args.minutes * 60.0, 1.0) for h in args.hydraulics]
     if args.memory_speed > 0:
         runs.append((args.hydraulics[0], 3600.0 / args.memory_speed, args.memory_speed))
-    print(f"grabtwin live, {args.backend}, {args.log} looped at 100 Hz x speed, view={args.view}")
+    print(f"grabtwin live, {args.backend}, {args.log} looped at 100 Hz x speed, view={args.view}, "
+          f"realtime={args.realtime}")
     print("| hydraulics | speed | wall [s] | accepted | lateness p50 [ms] | p99 [ms] | max [ms] | overruns "
           "| start-up [ms] (samples waiting, their max lateness [ms]) "
           "| RSS after warm-up [MB] | RSS at end [MB] | growth [MB] | simulated [s] |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|", flush=True)
     rows = []
     for hydraulics, wall_s, speed in runs:  # each row as it is done: a long run's figures are not lost
-        r = run(args.log, hydraulics, args.backend, wall_s, speed, args.view)
+        r = run(args.log, hydraulics, args.backend, wall_s, speed, args.view, args.realtime)
         rows.append(r)
         print(f"| {r['hydraulics']} | x{r['speed']:g} | {r['wall_s_streamed']:.0f} | {r['accepted']} "
               f"| {r['lateness_p50_s'] * 1e3:.3f} | {r['lateness_p99_s'] * 1e3:.3f} | {r['lateness_max_s'] * 1e3:.1f} "

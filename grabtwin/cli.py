@@ -123,11 +123,13 @@ def build_parser() -> argparse.ArgumentParser:
     from grabtwin.live import command as live_command
     from grabtwin.live import stream as stream_command
     from grabtwin.validation import commands as validation_commands
+    from grabtwin.view import command as view_command
 
     calibrate_command.register(sub)
     validation_commands.register(sub)
     live_command.register(sub)
     stream_command.register(sub)
+    view_command.register(sub)
     modes_command.register(sub)
     # --debug also after the command name (grabtwin calibrate ... --debug); a
     # suppressed default leaves the global one in place when it is not given.

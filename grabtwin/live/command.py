@@ -1,15 +1,43 @@
-"""``grabtwin live``: the command over grabtwin.live.runtime.run_live."""
+"""``grabtwin live``: the command over grabtwin.live.runtime.run_live (and,
+with --realtime / --cpu, grabtwin.live.priority applied before it starts)."""
 
 from __future__ import annotations
 
+import argparse
 import signal
 import threading
 from pathlib import Path
 
 
+def _priority(text: str) -> int:
+    """argparse type of --realtime: a SCHED_FIFO priority (1-99)."""
+    from grabtwin.live.priority import priority_range
+
+    low, high = priority_range()
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"not a priority: {text!r} (an integer {low}-{high}; the datasheet goes before --realtime)") from None
+    if not low <= value <= high:
+        raise argparse.ArgumentTypeError(f"the priority must be {low}-{high} (got {text})")
+    return value
+
+
+def _cpu(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a core number: {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0 (got {text})")
+    return value
+
+
 def register(sub) -> None:
     from grabtwin.cli_args import add_replay_arguments
     from grabtwin.cli_args import positive_float as _positive_float
+    from grabtwin.live.priority import DEFAULT_PRIORITY
     from grabtwin.live.protocol import parse_address
 
     p = sub.add_parser(
@@ -30,6 +58,18 @@ def register(sub) -> None:
                    help="wall seconds without an accepted sample before the twin reports stale (default 0.5)")
     p.add_argument("--duration", type=_positive_float, default=None, metavar="S",
                    help="stop after this many wall seconds (default: run until SIGINT/SIGTERM)")
+    p.add_argument("--realtime", type=_priority, nargs="?", const=DEFAULT_PRIORITY, default=None,
+                   metavar="PRIORITY",
+                   help=f"run the thread that steps the twin under SCHED_FIFO at PRIORITY (1-99, default "
+                        f"{DEFAULT_PRIORITY}; "
+                        "the threads it starts run at normal priority) and lock the process's memory "
+                        "(mlockall, on fault), as onboard. It yields its core between samples: the loop "
+                        "sleeps in the socket's receive whenever no datagram waits; a twin that cannot keep up "
+                        "runs its core flat out until it has caught up. Needs root, CAP_SYS_NICE or "
+                        "RLIMIT_RTPRIO (and CAP_IPC_LOCK or RLIMIT_MEMLOCK); not permitted: exit 2")
+    p.add_argument("--cpu", type=_cpu, default=None, metavar="N",
+                   help="pin the thread that steps the twin, and those it starts, to core N (the threads "
+                        "already there stay free)")
     add_replay_arguments(p)
     p.set_defaults(func=cmd_live)
 
@@ -44,6 +84,17 @@ def cmd_live(args) -> int:
         listen=args.listen, out_dir=args.out, publish=args.publish, publish_rate_hz=args.publish_rate,
         stale_after_s=args.stale_after, duration_s=args.duration, twin=replay_options(args),
     )
+    # In this thread (run_live's loop runs in it: it steps the twin), before
+    # the runtime starts, so the threads it starts are pinned with it and
+    # run at normal priority (grabtwin.live.priority).
+    if getattr(args, "cpu", None) is not None:
+        from grabtwin.live.priority import pin_thread
+
+        pin_thread(args.cpu)
+    if getattr(args, "realtime", None) is not None:
+        from grabtwin.live.priority import apply_realtime
+
+        apply_realtime(args.realtime)
     stop = threading.Event()
     previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
     try:

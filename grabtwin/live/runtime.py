@@ -259,9 +259,11 @@ class _LiveTwin:
             self.twin.close()
             raise
         self._first = first
+        self.last_values = first.values  # the last accepted sample's (its recorded pressures, for the results)
 
     def advance(self, sample: Sample) -> Frames:
         """Simulate up to this accepted sample (the first one started the reference)."""
+        self.last_values = sample.values
         if sample is not self._first:
             v = sample.values
             self.reference.push(sample.time, v["slew_angle"], v["luff_angle"], v["cable_length"])
@@ -408,7 +410,8 @@ def run_live(ds: Datasheet, options: LiveOptions, *, stop: threading.Event | Non
                 if publisher is not None:
                     status = "starting" if live is None else ("stale" if stale else "ok")
                     row = {} if live is None else live.rows.latest
-                    result = _result(result_seq, status, live, row, lateness.recent_p99(now), gate)
+                    result = _result(result_seq, status, live, row, lateness.recent_p99(now), gate,
+                                     real_time_factor=_stepping_factor(live, stepping_s))
                     publisher.sendto(encode_result(result), options.publish)
                     result_seq += 1
                 next_publish = max(next_publish + period, now)
@@ -438,7 +441,7 @@ RESULT_STATE = ("slew_angle", "luff_angle", "cable_length", "grab_x", "grab_y", 
 
 
 def _result(seq: int, status: str, live: _LiveTwin | None, row: dict[str, float], p99: float,
-            gate: StreamGate) -> dict:
+            gate: StreamGate, real_time_factor: float | None = None) -> dict:
     result = {"seq": seq, "time": None if live is None else live.core.time, "status": status}
     for name in RESULT_STATE:
         result[name] = row.get(name)
@@ -448,4 +451,19 @@ def _result(seq: int, status: str, live: _LiveTwin | None, row: dict[str, float]
         result["freq_tangential"] = result["freq_radial"] = None
     result["lateness_p99"] = p99
     result.update(gate.counts())
+    # For a view (grabtwin view): the slew pressure difference p_slew_a - p_slew_b,
+    # simulated and recorded (the last accepted sample's), and the real-time factor.
+    if row.keys() >= {"p_slew_a", "p_slew_b"}:
+        result["dp_slew"] = row["p_slew_a"] - row["p_slew_b"]
+    recorded = {} if live is None else live.last_values
+    if recorded.keys() >= {"p_slew_a", "p_slew_b"}:
+        result["dp_slew_recorded"] = recorded["p_slew_a"] - recorded["p_slew_b"]
+    result["real_time_factor"] = real_time_factor
     return result
+
+
+def _stepping_factor(live: _LiveTwin | None, stepping_s: float) -> float | None:
+    """Wall time spent stepping per simulated second so far (the summary's real_time_factor)."""
+    if live is None or not live.core.time > live.core.t0:
+        return None
+    return stepping_s / (live.core.time - live.core.t0)
