@@ -55,6 +55,11 @@ _EXPORTS: dict[str, str] = {
     "ModeValues": "grabtwin.twin.swing_modes",
     "SwingFrequencyMap": "grabtwin.twin.swing_modes",
     "linear_swing_modes": "grabtwin.twin.swing_modes",
+    # the assistance: the swing read from the pressures
+    "SwingEstimator": "grabtwin.assist.estimator",
+    "EstimatorSettings": "grabtwin.assist.estimator",
+    "estimate_log": "grabtwin.assist.estimate",
+    "swing_errors": "grabtwin.assist.estimate",
     # calibration
     "CalibrationResult": "grabtwin.calibrate.api",
     "CalibrationPlan": "grabtwin.calibrate.api",
@@ -124,6 +129,8 @@ def __dir__() -> list[str]:
 
 
 if TYPE_CHECKING:  # for type checkers and IDEs; never executed
+    from grabtwin.assist.estimate import estimate_log, swing_errors
+    from grabtwin.assist.estimator import EstimatorSettings, SwingEstimator
     from grabtwin.backends.base import SimulationDiverged
     from grabtwin.calibrate.api import (
         CalibrateInputError,

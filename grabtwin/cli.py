@@ -119,6 +119,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     # Commands that live with their subsystem register themselves.
     from grabtwin.assist import modes_command
+    from grabtwin.assist import estimate_command
     from grabtwin.calibrate import command as calibrate_command
     from grabtwin.live import command as live_command
     from grabtwin.live import stream as stream_command
@@ -131,6 +132,7 @@ def build_parser() -> argparse.ArgumentParser:
     stream_command.register(sub)
     view_command.register(sub)
     modes_command.register(sub)
+    estimate_command.register(sub)
     # --debug also after the command name (grabtwin calibrate ... --debug); a
     # suppressed default leaves the global one in place when it is not given.
     for command_parser in sub.choices.values():

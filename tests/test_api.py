@@ -40,6 +40,8 @@ DOCUMENTED = {
     "run_live": "grabtwin.live.runtime", "LiveOptions": "grabtwin.live.runtime",
     "stream_log": "grabtwin.live.stream", "SwingFrequencyMap": "grabtwin.twin.swing_modes",
     "linear_swing_modes": "grabtwin.twin.swing_modes", "ModeValues": "grabtwin.twin.swing_modes",
+    "SwingEstimator": "grabtwin.assist.estimator", "EstimatorSettings": "grabtwin.assist.estimator",
+    "estimate_log": "grabtwin.assist.estimate", "swing_errors": "grabtwin.assist.estimate",
 }
 
 

@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from conftest import SAMPLE_DIR, sample
+from grabtwin.io.datasheet import load_datasheet
 from grabtwin.io.machine_log import read_log, write_log
 from grabtwin.live.recorder import read_recording, read_timing
 from grabtwin.live.stream import hostile_datagrams, play_datagrams
@@ -139,6 +140,21 @@ def test_live_equals_offline(tmp_path, backend):
     for key in ("freq_tangential", "freq_radial", "swing_tangential", "swing_radial", "grab_x", "lateness_p99"):
         assert isinstance(last[key], float) and math.isfinite(last[key]), key
     assert last["freq_tangential"] == pytest.approx(offline.frequency_hz, rel=0.01)
+    # The soft sensor runs on the streamed samples: the published estimate is
+    # `grabtwin estimate`'s of the same log at the result's time (the same
+    # estimator fed the same samples in the same order).
+    from grabtwin.assist.estimate import estimate_log
+
+    estimate = estimate_log(load_datasheet(DATASHEET), recorded)
+    # From the first (once its map is built beside the stepping) in every result.
+    first = next(i for i, r in enumerate(ok) if r["est_swing_tangential"] is not None)
+    published = ok[first:]
+    assert all(r["est_swing_tangential"] is not None for r in published) and len(published) > len(ok) // 2
+    # A result's time is the twin's, up to one 2 ms step past its last sample.
+    rows = np.searchsorted(recorded.time, [r["time"] for r in published], side="right") - 1
+    for key in ("est_swing_tangential", "est_swing_radial"):
+        # Measured: equal to the last digit the stream carries.
+        np.testing.assert_allclose([r[key] for r in published], estimate[key][rows], atol=1e-9, rtol=0)
 
 
 def test_hostile_stream(tmp_path):

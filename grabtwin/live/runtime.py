@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from grabtwin.assist.estimator import SwingEstimate, SwingEstimator
 from grabtwin.io.datasheet import Datasheet
 from grabtwin.live.protocol import RECV_BUFFER_BYTES, Sample, StreamGate, encode_result
 from grabtwin.live.recorder import Recorder
@@ -43,6 +44,8 @@ SOCKET_BUFFER_BYTES = 8 << 20  # ~30 s of a 1 kHz stream waiting while the twin 
 LATENESS_WINDOW_S = 10.0  # lateness_p99 in the results: over this much wall time
 MAX_WAIT_S = 0.05  # the longest the loop blocks: the bound on reacting to a stop
 PRESSURE_SAMPLE_COLUMNS = ("p_slew_a", "p_slew_b", "p_luff_piston", "p_luff_rod")
+# Samples kept for the soft sensor while its map is built (~0.5 s; a minute at 1 kHz).
+ESTIMATOR_BACKLOG = 60_000
 
 
 @dataclass(frozen=True)
@@ -248,10 +251,21 @@ class _LiveTwin:
             # its way: numpy's eigen solver runs without the GIL. The results
             # carry no frequencies until it is there.
             self.frequencies: SwingFrequencyMap | None = None
+            # The soft sensor (grabtwin.assist.estimator) reads the swing from
+            # the streamed pressures; its locked-joint map is built in the
+            # same thread, and the samples that come before it are kept and
+            # fed to it when it is there, so that it sees the whole stream.
+            self.estimator: SwingEstimator | None = None
+            self.estimate: SwingEstimate | None = None
+            self._estimator_built: SwingEstimator | None = None
+            self._waiting: collections.deque[Sample] = collections.deque(maxlen=ESTIMATOR_BACKLOG)
             model = self.twin.model
 
             def build_map():
                 self.frequencies = SwingFrequencyMap.for_twin(ds, model, luff0, options)
+                locked = SwingFrequencyMap.build(model, None, cable_range_m=(ds.cable.length_min_m,
+                                                                             ds.cable.length_max_m))
+                self._estimator_built = SwingEstimator(ds, locked)
 
             self._map_thread = threading.Thread(target=build_map, name="grabtwin-frequency-map", daemon=True)
             self._map_thread.start()
@@ -262,12 +276,27 @@ class _LiveTwin:
         self.last_values = first.values  # the last accepted sample's (its recorded pressures, for the results)
 
     def advance(self, sample: Sample) -> Frames:
-        """Simulate up to this accepted sample (the first one started the reference)."""
+        """Simulate up to this accepted sample (the first one started the
+        reference), then estimate the swing from it."""
         self.last_values = sample.values
         if sample is not self._first:
             v = sample.values
             self.reference.push(sample.time, v["slew_angle"], v["luff_angle"], v["cable_length"])
-        return self.core.advance((sample.time,))
+        frames = self.core.advance((sample.time,))
+        self._estimate(sample)
+        return frames
+
+    def _estimate(self, sample: Sample) -> None:
+        if self.estimator is None:
+            self._waiting.append(sample)
+            if self._estimator_built is None:
+                return
+            self.estimator = self._estimator_built
+            waiting, self._waiting = self._waiting, None
+            for s in waiting:
+                self.estimate = self.estimator.step(s.time, s.values)
+            return
+        self.estimate = self.estimator.step(sample.time, sample.values)
 
     def close(self) -> None:
         self._map_thread.join()
@@ -449,6 +478,9 @@ def _result(seq: int, status: str, live: _LiveTwin | None, row: dict[str, float]
         result["freq_tangential"], result["freq_radial"] = live.frequencies.at(row["cable_length"], row["luff_angle"])
     else:
         result["freq_tangential"] = result["freq_radial"] = None
+    estimate = None if live is None else live.estimate
+    result["est_swing_tangential"] = None if estimate is None else estimate.swing_tangential
+    result["est_swing_radial"] = None if estimate is None else estimate.swing_radial
     result["lateness_p99"] = p99
     result.update(gate.counts())
     # For a view (grabtwin view): the slew pressure difference p_slew_a - p_slew_b,
