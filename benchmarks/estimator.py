@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from grabtwin.assist.estimate import estimate_log, swing_errors
+from grabtwin.assist.estimate import degraded_pressures, estimate_log, swing_errors
 from grabtwin.assist.estimator import SwingEstimator
 from grabtwin.calibrate.api import calibrate
 from grabtwin.io.datasheet import load_datasheet
@@ -52,17 +52,6 @@ def cost_us(ds, log, repeats: int) -> float:
             estimator.step(t, row)
         out.append((time.perf_counter() - t0) / (len(times) - 1) * 1e6)
     return statistics.median(out)
-
-
-def spoiled(log, seed=1):
-    rng = np.random.default_rng(seed)
-    cols = dict(log.columns)
-    for name in ("p_slew_a", "p_slew_b", "p_luff_piston", "p_luff_rod"):
-        x = np.asarray(cols[name], dtype=float) + rng.normal(0.0, 2e5, log.n_samples)
-        x[rng.random(log.n_samples) < 0.05] = np.nan
-        cols[name] = x
-    cols["p_slew_a"] = cols["p_slew_a"] + 3e5
-    return dataclasses.replace(log, columns=cols)
 
 
 def row(label, e):
@@ -105,7 +94,7 @@ def main() -> int:
             print(row(label, swing_errors(ds, log, estimate_log(ds, log))))
     print("\nwith 2 bar noise, 3 bar offset on p_slew_a, 5 % dropouts:\n" + header)
     for name in NAMES[1:]:
-        bad = spoiled(logs[name])
+        bad = degraded_pressures(logs[name])
         print(row(f"01 → {name[7:9]}", swing_errors(ds01, bad, estimate_log(ds01, bad))))
     print("\ncable length entered 10 % long:\n" + header)
     for name in NAMES[1:]:

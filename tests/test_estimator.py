@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from conftest import FIXTURES, SAMPLE_DIR
-from grabtwin.assist.estimate import estimate_log, swing_errors
+from grabtwin.assist.estimate import degraded_pressures, estimate_log, swing_errors
 from grabtwin.assist.estimator import SwingEstimator
 from grabtwin.io.datasheet import load_datasheet
 from grabtwin.io.machine_log import read_log, write_log
@@ -109,22 +109,11 @@ def test_rest_offset_is_reported(errors):
     assert abs(rest["estimated"]) < 0.01
 
 
-def _spoiled(log, seed=1):
-    """2 bar of white noise on every pressure, 3 bar offset on p_slew_a, 5 % dropouts."""
-    rng = np.random.default_rng(seed)
-    cols = dict(log.columns)
-    for name in ("p_slew_a", "p_slew_b", "p_luff_piston", "p_luff_rod"):
-        x = np.asarray(cols[name], dtype=float) + rng.normal(0.0, 2e5, log.n_samples)
-        x[rng.random(log.n_samples) < 0.05] = np.nan
-        cols[name] = x
-    cols["p_slew_a"] = cols["p_slew_a"] + 3e5
-    return dataclasses.replace(log, columns=cols)
-
-
 @pytest.mark.parametrize("path", [LOG_02, LOG_03])
 def test_robust_to_noise_offset_and_dropouts(ds, errors, path):
     name = path.name[7:9]
-    spoiled = _spoiled(read_log(path))
+    # 2 bar of white noise on every pressure, 3 bar offset on p_slew_a, 5 % dropouts.
+    spoiled = degraded_pressures(read_log(path))
     got = swing_errors(ds, spoiled, estimate_log(ds, spoiled))["phases"]
     clean = errors[name]["phases"]
     for plane in ("tangential", "radial"):

@@ -31,6 +31,7 @@ CLI = [sys.executable, "-m", "grabtwin.cli"]
 SCREENSHOT = Path(__file__).resolve().parents[1] / "docs" / "images" / "view.png"
 VIEWPORT = {"width": 1500, "height": 1100}
 STREAM_SPEED = "3"  # the slew starts 3.5 s into the sample: about a second after the stream
+FREE_SWING_BY_S = 55.0
 
 
 def _free_udp_port() -> int:
@@ -218,6 +219,11 @@ def live_session(browser, tmp_path_factory):
         seen["late"] = readout(page)
         seen["spectrum"] = spectrum_drawn(page, readout(page)["freq_tangential"])
         mark("screenshot")
+        # The slew ends at 21.5 s of the log: by 55 s the spectrum's window
+        # (the last 30 s) holds the free swing alone.
+        wait_for(page, lambda v: v.get("time", 0) > FREE_SWING_BY_S, timeout_s=60.0, what="the free swing")
+        seen["spectrum_free"] = spectrum_drawn(page, readout(page)["freq_tangential"])
+        mark("free swing")
         stop(streamer)
         # The stream stopped: the twin goes stale and says so; the page shows
         # the last result, whose values the recording holds.
@@ -248,9 +254,19 @@ def test_traces_update_while_the_sample_streams_through_live(live_session):
 
 
 def test_the_spectrum_draws_with_the_swing_frequency_marked(live_session):
-    state = live_session["spectrum"]  # spectrum_drawn checked it on the page, at the screenshot
-    f, tangential = np.asarray(state["data"][0]), np.asarray(state["data"][1])
-    assert 0.05 < f[np.argmax(tangential)] < 0.5  # the grab's pendulum swing, not a trend or noise
+    # spectrum_drawn checked it on the page at the screenshot: a fixed axis,
+    # a non-zero curve on screen, the mark at the readout's swing frequency.
+    assert live_session["spectrum"]["labels"][-1] == "swing frequency"
+    # In the free swing the spectrum's peak is the grab's pendulum swing (not
+    # a trend or noise), where the mark says: within 0.02 Hz (the 30 s window
+    # resolves 0.033 Hz). Mid-slew (the screenshot) the window holds the
+    # slew's forced motion beside it, so the peak is checked here.
+    state = live_session["spectrum_free"]
+    f, tangential, mark = (np.asarray(state["data"][k]) for k in (0, 1, 3))
+    band = (f > 0.05) & (f < 0.5)
+    peak = f[band][np.argmax(tangential[band])]
+    assert tangential[band].max() == tangential.max()
+    assert peak == pytest.approx(f[np.argmax(mark)], abs=0.02)
     assert state["labels"][-1] == "swing frequency"
 
 

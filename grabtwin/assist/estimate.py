@@ -23,6 +23,7 @@ model), which the estimator cannot know and which is no part of the swing.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import asdict, dataclass
 
@@ -55,6 +56,22 @@ TOLERANCES = {
     ("radial", "free_swing"): {"rms_fraction": 0.20},
     ("tangential", "slew"): {"rms_fraction": 0.25},
 }
+
+
+def degraded_pressures(log: MachineLog, *, noise_pa: float = 2e5, offset_pa: float = 3e5,
+                       dropout_fraction: float = 0.05, seed: int = 1) -> MachineLog:
+    """The log with its pressures as a worse machine would log them (issue
+    #10's robustness case): white noise of ``noise_pa`` on each of the four,
+    ``offset_pa`` added to p_slew_a, and ``dropout_fraction`` of each one's
+    samples missing (NaN, as the reader gives a dropout)."""
+    rng = np.random.default_rng(seed)
+    columns = dict(log.columns)
+    for name in ("p_slew_a", "p_slew_b", "p_luff_piston", "p_luff_rod"):
+        x = np.asarray(columns[name], dtype=float) + rng.normal(0.0, noise_pa, log.n_samples)
+        x[rng.random(log.n_samples) < dropout_fraction] = np.nan
+        columns[name] = x
+    columns["p_slew_a"] = columns["p_slew_a"] + offset_pa
+    return dataclasses.replace(log, columns=columns)
 
 
 def estimate_log(datasheet: Datasheet, log: MachineLog, *, frequency_map: SwingFrequencyMap | None = None,

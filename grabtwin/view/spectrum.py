@@ -1,8 +1,8 @@
 """The amplitude spectrum of the last window of a trace, for the view.
 
 The samples of a live view come at the publish rate with jitter, so the
-window is first put on a uniform grid (linear interpolation), its mean
-removed, Hann-windowed and zero-padded four times (a smoother curve for the
+window is first put on a uniform grid (linear interpolation), its straight
+line removed (a slew's slow drift of the swing is no oscillation), Hann-windowed and zero-padded four times (a smoother curve for the
 eye; the resolution stays 1/window). Amplitudes are single-sided, scaled so
 that a sine of amplitude A over the whole window peaks near A.
 
@@ -37,7 +37,7 @@ def window_spectrum(time, values, *, window_s: float, max_hz: float = MAX_HZ,
     n = min(max(len(t), MIN_SAMPLES), 4096)
     grid = np.linspace(t[0], t[-1], n)
     y = np.interp(grid, t, x)
-    y = (y - y.mean()) * np.hanning(n)
+    y = (y - np.polyval(np.polyfit(grid - grid[0], y, 1), grid - grid[0])) * np.hanning(n)
     dt = span / (n - 1)
     spec = np.abs(np.fft.rfft(y, 4 * n)) * 2.0 / (0.5 * n)
     freq = np.fft.rfftfreq(4 * n, dt)
