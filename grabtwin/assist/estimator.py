@@ -459,7 +459,6 @@ class SwingEstimator:
     def _pressure_r(sample) -> float:
         return _number(sample.get("p_luff_piston"))
 
-
     def _correct(self, f: _PlaneFilter, pressure: float, time_s: float, dt: float, moving: bool) -> None:
         """One plane's pressure into its filter: learned from once the joints
         have stood still for the settling time, then corrected by."""
