@@ -137,8 +137,9 @@ def test_cli_writes_the_estimate_and_its_error(tmp_path):
 
 
 def test_cli_check_fails_beyond_the_tolerances(tmp_path):
-    """The ballpark datasheet's swing is 2-3 % off in frequency: the estimate
-    drifts in the free swing, and --check says so."""
+    """The ballpark datasheet's swing is 5.2 % fast at 12 m (0.1265 Hz with
+    the joints locked, recorded 0.1202 Hz): the estimate drifts in the free
+    swing, and --check says so."""
     out = tmp_path / "est.csv"
     done = subprocess.run([*CLI, "estimate", str(SAMPLE_DIR / "sample-02-slew90-L12.toml"), str(LOG_02),
                            "--out", str(out), "--check"], capture_output=True, text=True, timeout=120)
