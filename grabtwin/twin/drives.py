@@ -219,6 +219,23 @@ class SlewFmuDrive(_FmuDriveBase):
         self._p = self._cpl.pressure_values
 
 
+class ValveSlewDrive(SlewFmuDrive):
+    """The slew FMU driven by a valve command set from outside (``command``,
+    held until it is set again): the operator's lever plus whatever a swing
+    damping controller adds (grabtwin.assist.damping), as on the machine,
+    where nothing closes a loop on the slew angle. The tracking loop is not
+    there, so nothing in the twin fights the command."""
+
+    def __init__(self, ds: Datasheet, mapping, *, dt: float, t0: float, p_a0: float, p_b0: float, cache_dir=None):
+        super().__init__(ds, mapping, pid=None, dt=dt, t0=t0, p_a0=p_a0, p_b0=p_b0, cache_dir=cache_dir)
+        self.command = 0.0
+
+    def __call__(self, t, q, qd, q_ref, qd_ref) -> float:
+        c = self.command
+        self.valve = -1.0 if c < -1.0 else (1.0 if c > 1.0 else c)  # the lever's range
+        return self._effort
+
+
 class LuffFmuDrive(_FmuDriveBase):
     """Mast cylinders as an FMU; the FMU works in cylinder stroke, the joint
     in luff angle: stroke rate = lever * luff rate, torque = force * lever.

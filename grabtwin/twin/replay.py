@@ -39,6 +39,7 @@ from grabtwin.twin.drives import (
     LuffFmuDrive,
     SlewFmuDrive,
     TorqueDrive,
+    ValveSlewDrive,
     tracking_gains_for,
 )
 from grabtwin.twin.core import SteppingCore
@@ -190,11 +191,16 @@ def initial_pressures(log: MachineLog) -> dict[str, float]:
 
 
 def open_drives(ds: Datasheet, model: MechanicalModel, options: ReplayOptions, luff0: float, t0: float, *,
-                pressures: Mapping[str, float]):
+                pressures: Mapping[str, float], slew_valve: bool = False):
     """Slew and luff drives of a twin. Hydraulic drives start from the
     machine's line pressures at t0 where they are known (``pressures``, by
     machine-log column); the piston pressure is the one that holds the boom
-    at rest, so that the twin starts in equilibrium."""
+    at rest, so that the twin starts in equilibrium. ``slew_valve``: the
+    slew FMU takes its valve command from outside (ValveSlewDrive), not
+    from the tracking loop."""
+    if slew_valve and options.hydraulics not in ("slew", "full"):
+        raise ValueError(f"a commanded slew valve needs the slew FMU (hydraulics slew or full), "
+                         f"not {options.hydraulics!r}")
     dt = options.timestep_s
     slew_gains, luff_gains = tracking_gains_for(ds, model, luff0, options.tracking_bandwidth_hz, options.hydraulics)
     slew, luff = TorqueDrive(Pid(slew_gains, dt)), TorqueDrive(Pid(luff_gains, dt))
@@ -202,9 +208,13 @@ def open_drives(ds: Datasheet, model: MechanicalModel, options: ReplayOptions, l
         if options.hydraulics in ("slew", "full"):
             sd = ds.slew_drive
             mean = 0.5 * (sd.supply_pressure_pa + sd.tank_pressure_pa)
-            slew = SlewFmuDrive(ds, options.fmus.slew_mapping(), pid=Pid(slew_gains, dt), dt=dt, t0=t0,
-                                p_a0=pressures.get("p_slew_a", mean), p_b0=pressures.get("p_slew_b", mean),
-                                cache_dir=options.fmu_cache_dir)
+            p_a0, p_b0 = pressures.get("p_slew_a", mean), pressures.get("p_slew_b", mean)
+            if slew_valve:
+                slew = ValveSlewDrive(ds, options.fmus.slew_mapping(), dt=dt, t0=t0, p_a0=p_a0, p_b0=p_b0,
+                                      cache_dir=options.fmu_cache_dir)
+            else:
+                slew = SlewFmuDrive(ds, options.fmus.slew_mapping(), pid=Pid(slew_gains, dt), dt=dt, t0=t0,
+                                    p_a0=p_a0, p_b0=p_b0, cache_dir=options.fmu_cache_dir)
         if options.hydraulics == "full":
             ld = ds.luff_drive
             p_rod = pressures.get("p_luff_rod", ld.tank_pressure_pa)
