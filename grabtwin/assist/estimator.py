@@ -134,6 +134,10 @@ class SwingEstimate:
     freq_radial: float
     amplitude_tangential: float
     amplitude_radial: float
+    # The swing's rate [m/s] per plane: what a damping controller feeds back
+    # (grabtwin.assist.damping); not among the estimate's written columns.
+    rate_tangential: float = math.nan
+    rate_radial: float = math.nan
 
     def as_dict(self) -> dict[str, float]:
         return {
@@ -370,6 +374,20 @@ class SwingEstimator:
             self._filters[plane] = _PlaneFilter(TWO_PI * f, zeta, PRESSURE_SIGN[plane], self.settings,
                                                 in_phase=plane == "radial" and self.settings.radial_in_phase)
 
+    @property
+    def model(self) -> MechanicalModel | None:
+        """The model the estimator's geometry is from (None before the first sample)."""
+        return self._model
+
+    @property
+    def participation(self) -> float:
+        """gamma of the swing's first mode (see ``participation``), from the first sample on."""
+        return self._gamma
+
+    def last_value(self, sample: Mapping[str, float], name: str) -> float:
+        """The sample's value of ``name``, or the last good one where it is missing."""
+        return self._value(sample, name)
+
     # -- the step -------------------------------------------------------------
 
     def _value(self, sample: Mapping[str, float], name: str) -> float:
@@ -434,7 +452,8 @@ class SwingEstimator:
         xt, xr = float(et @ x), float(er @ x)
         vt, vr = float(et @ xd), float(er @ xd)
         wt, wr = ft.s[2], fr.s[2]
-        return SwingEstimate(xt, xr, wt / TWO_PI, wr / TWO_PI, math.hypot(xt, vt / wt), math.hypot(xr, vr / wr))
+        return SwingEstimate(xt, xr, wt / TWO_PI, wr / TWO_PI, math.hypot(xt, vt / wt), math.hypot(xr, vr / wr),
+                             vt, vr)
 
     def _rate(self, sample, name: str, angle: float, dt: float | None) -> float:
         value = sample.get(name)
