@@ -60,6 +60,14 @@ _EXPORTS: dict[str, str] = {
     "EstimatorSettings": "grabtwin.assist.estimator",
     "estimate_log": "grabtwin.assist.estimate",
     "swing_errors": "grabtwin.assist.estimate",
+    # the assistance: the swing damped through the slew valve, and its baselines
+    "DampingController": "grabtwin.assist.damping",
+    "DampingGains": "grabtwin.assist.damping",
+    "DampingSettings": "grabtwin.assist.damping",
+    "InputShaper": "grabtwin.assist.shaping",
+    "SlewManoeuvre": "grabtwin.assist.closed_loop",
+    "run_closed_loop": "grabtwin.assist.closed_loop",
+    "slew_figures": "grabtwin.assist.closed_loop",
     # calibration
     "CalibrationResult": "grabtwin.calibrate.api",
     "CalibrationPlan": "grabtwin.calibrate.api",
@@ -129,8 +137,11 @@ def __dir__() -> list[str]:
 
 
 if TYPE_CHECKING:  # for type checkers and IDEs; never executed
+    from grabtwin.assist.closed_loop import SlewManoeuvre, run_closed_loop, slew_figures
+    from grabtwin.assist.damping import DampingController, DampingGains, DampingSettings
     from grabtwin.assist.estimate import estimate_log, swing_errors
     from grabtwin.assist.estimator import EstimatorSettings, SwingEstimator
+    from grabtwin.assist.shaping import InputShaper
     from grabtwin.backends.base import SimulationDiverged
     from grabtwin.calibrate.api import (
         CalibrateInputError,

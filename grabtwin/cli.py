@@ -67,14 +67,35 @@ def cmd_simulate(args) -> int:
     from grabtwin.twin.replay import replay
 
     options = replay_options(args)  # bad options fail before the files are read
+    controller = None
+    if args.damping is not None:
+        if options.hydraulics != "full":
+            raise BadInput(f"--damping {args.damping}: the damping acts through the slew FMU's valve; it needs "
+                             f"--hydraulics full (got {options.hydraulics})")
+        from grabtwin.assist.damping import DampingController, DampingFileError
+
+        try:
+            controller = DampingController.from_file(args.damping)
+        except DampingFileError as exc:
+            raise BadInput(str(exc)) from None
     ds = _load_datasheet(args.datasheet)
     log = _load_log(args.log)
-    result = replay(ds, log, options)
+    if controller is None:
+        result = replay(ds, log, options)
+    else:
+        from grabtwin.assist.closed_loop import replay_controlled
+
+        try:
+            result = replay_controlled(ds, log, controller, options)
+        except ValueError as exc:
+            raise BadInput(str(exc)) from None
     comments = (
         f"simulated by grabtwin ({result.backend}, dt {result.timestep_s * 1e3:g} ms, "
         f"{result.segments} rope segment{'s' * (result.segments > 1)}, hydraulics {args.hydraulics})",
         f"datasheet: {args.datasheet}",
         f"replayed log: {args.log}",
+        *((f"slew valve: the log's valve_slew through the damping controller of {args.damping}",)
+          if controller is not None else ()),
     )
     write_log(args.out, result.columns, comments=comments)
     print(f"wrote {args.out}: {len(result.columns['time'])} samples, "
@@ -115,6 +136,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="how the logged angles are smoothed into the drives' references: zero-phase "
                         "(forwards and backwards, the whole log known) or causal (forwards only, as "
                         "grabtwin live has them) (default zero-phase)")
+    p.add_argument("--damping", type=Path, default=None, metavar="FILE",
+                   help="a damping file (grabtwin tune's DIR/damping.toml): the swing damping controller on the "
+                        "slew valve, the log's valve_slew as the operator's intent (needs --hydraulics full)")
     p.set_defaults(func=cmd_simulate)
 
     # Commands that live with their subsystem register themselves.

@@ -1,5 +1,27 @@
 """Operator assistance: what the twin tells the assistance about the machine
 at its present cable length and luff: the swing modes over the operating
-range (grabtwin.assist.mode_survey, ``grabtwin modes``) and the grab's swing
+range (grabtwin.assist.mode_survey, ``grabtwin modes``), the grab's swing
 read from the pressures and joints, the soft sensor
-(grabtwin.assist.estimator, ``grabtwin estimate``, and in ``grabtwin live``)."""
+(grabtwin.assist.estimator, ``grabtwin estimate``, and in ``grabtwin live``),
+and the swing damped through the slew valve (grabtwin.assist.damping, with
+its baselines in grabtwin.assist.shaping, both run in the full twin by
+grabtwin.assist.closed_loop).
+
+``from grabtwin.assist import DampingController`` loads only what the
+controller needs."""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+_EXPORTS = {"DampingController": "grabtwin.assist.damping", "SwingEstimator": "grabtwin.assist.estimator",
+            "InputShaper": "grabtwin.assist.shaping"}
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'grabtwin.assist' has no attribute {name!r}")
+    return getattr(importlib.import_module(module), name)

@@ -1,0 +1,199 @@
+"""The swing damping at the hydraulic level (grabtwin.assist.damping) and
+its baselines (grabtwin.assist.shaping), in the full twin
+(grabtwin.assist.closed_loop): both FMUs, 2 bar of pressure noise, the
+soft sensor in the loop, no grab sensor."""
+
+from __future__ import annotations
+
+import cmath
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from grabtwin.assist.closed_loop import FED_COLUMNS, cable_length_for_frequency_error, run_closed_loop, slew_figures
+from grabtwin.assist.damping import DampingController, DampingFileError, read_damping_file
+from grabtwin.assist.shaping import InputShaper, shaper_impulses
+from grabtwin.io.datasheet import load_datasheet
+
+FIXTURES = Path(__file__).parent / "fixtures"
+GAINS = FIXTURES / "damping-sample.toml"
+CABLE_M = 15.0
+
+
+@pytest.fixture(scope="module")
+def sample_machine():
+    datasheet, _ = read_damping_file(GAINS)
+    return datasheet
+
+
+@pytest.fixture(scope="module")
+def uncontrolled(sample_machine):
+    return run_closed_loop(sample_machine, CABLE_M)
+
+
+@pytest.fixture(scope="module")
+def damped(sample_machine):
+    return run_closed_loop(sample_machine, CABLE_M, DampingController.from_file(GAINS))
+
+
+def test_the_controller_damps_the_swing_in_the_full_twin(sample_machine, uncontrolled, damped):
+    """A 90 deg slew-and-stop at 15 m: 10 s after the stop the swing is a
+    small fraction of the uncontrolled one, and the slew ends where the
+    operator's command alone takes it."""
+    figures = slew_figures(sample_machine, damped, uncontrolled)
+    # Uncontrolled the grab still swings 1.5 m 10 s after the stop (its own
+    # damping is ~1e-3); measured with the hand-set gains: 0.70 % of it.
+    assert _residual_m(uncontrolled) > 1.0
+    assert figures.residual_ratio < 0.02
+    # Measured -0.05 deg: the controller gives back the slew it added.
+    assert abs(figures.end_error_deg) < 0.3
+    assert figures.within_pressures
+    assert -1.0 <= figures.valve_min and figures.valve_max <= 1.0
+    # What it was fed is what a machine measures.
+    assert not any(name.startswith("grab_") for name in FED_COLUMNS)
+    assert set(FED_COLUMNS) <= set(damped.fed)
+
+
+def _residual_m(run) -> float:
+    t = run.columns["time"]
+    start = run.stop_s + 10.0
+    return float(np.max(np.abs(run.columns["swing_tangential"][(t >= start) & (t < start + run.period_s)])))
+
+
+def test_the_controller_object_reproduces_the_twins_closed_loop(damped):
+    """A fresh controller from the same file, driven through its Python
+    interface with the samples the twin fed it, gives the very commands
+    the twin's closed loop sent: bit for bit."""
+    controller = DampingController.from_file(GAINS)
+    controller.reset()
+    names = list(damped.fed)
+    rows = np.column_stack([damped.fed[n] for n in names])
+    sent = np.array([controller.step(float(t), dict(zip(names, row)))["valve_slew"]
+                     for t, row in zip(damped.columns["time"].tolist(), rows.tolist())])
+    np.testing.assert_array_equal(sent, damped.columns["valve_slew"])
+    # And the damping did act: the command is not the operator's.
+    assert np.max(np.abs(sent - damped.columns["valve_operator"])) > 0.05
+
+
+def test_a_wrong_cable_length_costs_damping(sample_machine, uncontrolled):
+    """The cable length entered short, so that the controller's map swings
+    15 % fast (10.4 m for 15 m): the soft sensor's kinematic pendulum runs
+    ahead of the grab and the damping acts late, but the swing 10 s after
+    the stop is still about a quarter of the uncontrolled one, and the slew
+    still ends at its target."""
+    told = cable_length_for_frequency_error(sample_machine, CABLE_M, 0.15)
+    assert told == pytest.approx(10.4, abs=0.05)
+    wrong = run_closed_loop(sample_machine, CABLE_M, DampingController.from_file(GAINS), fed_cable_length_m=told)
+    figures = slew_figures(sample_machine, wrong, uncontrolled)
+    # Measured: 26.6 % (0.70 % with the right length), end +0.04 deg.
+    assert 0.1 < figures.residual_ratio < 0.32
+    assert abs(figures.end_error_deg) < 0.3
+
+
+@pytest.mark.parametrize("kind", ["zv", "zvd"])
+def test_shapers_cancel_their_frequency_and_sum_to_one(kind):
+    """Singer & Seering: the impulses' residual vibration
+    |sum A_i exp(j w t_i)| vanishes at the shaper's frequency (ZVD: with its
+    derivative), the amplitudes sum to 1; at a 15 % frequency error ZV
+    leaves |cos(pi/2 * 1.15)| = 0.233 and ZVD its square, 0.054."""
+    f = 0.12
+    impulses = shaper_impulses(kind, f)
+    assert sum(a for _, a in impulses) == pytest.approx(1.0, abs=1e-15)
+
+    def residual(w):
+        return abs(sum(a * cmath.exp(1j * w * t) for t, a in impulses))
+
+    w = 2 * math.pi * f
+    assert residual(w) < 1e-12
+    expected = abs(math.cos(math.pi / 2 * 1.15)) ** (1 if kind == "zv" else 2)
+    assert residual(1.15 * w) == pytest.approx(expected, rel=1e-9)
+    if kind == "zvd":
+        derivative = abs(sum(a * t * cmath.exp(1j * w * t) for t, a in impulses))
+        assert derivative < 1e-12
+
+
+def test_the_shaper_delays_the_command_by_its_impulses(sample_machine):
+    """A step of the operator's command comes out as the shaper's staircase."""
+    shaper = InputShaper(sample_machine, "zv")
+    sample = {"cable_length": CABLE_M, "luff_angle": 1.1, "valve_slew": 0.5}
+    out = [shaper.step(k * 0.01, sample) for k in range(1000)]
+    half = 0.5 / out[0]["shaper_frequency_hz"]
+    t = np.arange(1000) * 0.01
+    valve = np.array([o["valve_slew"] for o in out])
+    assert np.all(valve[t < half - 0.01] == pytest.approx(0.25))
+    assert np.all(valve[t > half + 0.01] == pytest.approx(0.5))
+
+
+def test_damping_files_refuse_what_they_cannot_use(tmp_path):
+    def write(text):
+        path = tmp_path / "damping.toml"
+        path.write_text(text)
+        return path
+
+    sheet = (FIXTURES / GAINS).parent.joinpath("../../grabtwin/data/sample/sample-01-slew90-L05.toml").resolve()
+    good = (f'[damping]\nformat = 1\ndatasheet = "{sheet}"\n'
+            '[[damping.gains]]\ncable_length = 5.0\ndamping_ratio = 0.7\nfrequency_ratio = 1.0\npole_ratio = 1.0\n')
+    read_damping_file(write(good))
+    cases = {
+        good.replace("format = 1", "format = 2"): "damping.format",
+        good.replace("damping_ratio = 0.7", "damping_ratio = -0.1"): "damping.gains[0].damping_ratio",
+        good.replace("pole_ratio = 1.0\n", ""): "missing pole_ratio",
+        good.replace("pole_ratio = 1.0", 'pole_ratio = "fast"'): "damping.gains[0].pole_ratio",
+        good.replace(str(sheet), str(tmp_path / "nowhere.toml")): "does not exist",
+        good + "[[damping.gains]]\ncable_length = 4.0\ndamping_ratio = 0.7\nfrequency_ratio = 1.0\npole_ratio = 1.0\n":
+            "must increase",
+        good.replace("[damping]", "[damping]\nspeed = 3"): "unknown key(s) speed",
+    }
+    for text, message in cases.items():
+        path = write(text)
+        with pytest.raises(DampingFileError) as info:
+            read_damping_file(path)
+        assert str(path) in str(info.value) and message in str(info.value), str(info.value)
+    with pytest.raises(ValueError, match="valve_slew"):
+        DampingController.from_file(write(good)).step(0.0, {"slew_angle": 0.0, "luff_angle": 1.1,
+                                                            "cable_length": 5.0})
+
+
+def test_simulate_with_damping_replays_the_log_through_the_controller(tmp_path):
+    """``grabtwin simulate --hydraulics full --damping FILE``: the log's
+    valve_slew as the operator's intent, the controller on the slew valve.
+    10 s after the operator's command is back at zero the grab swings a
+    small fraction of what the undamped full twin (tracking the logged
+    slew) swings; without the full twin the option is refused."""
+    import subprocess
+    import sys
+
+    from grabtwin.io.machine_log import read_log
+    from grabtwin.model.parameters import mechanical_model
+    from grabtwin.twin.simulated_log import swing_components
+
+    sheet = FIXTURES.parent.parent / "grabtwin" / "data" / "sample" / "sample-01-slew90-L05.toml"
+    log = sheet.with_suffix(".csv")
+    cli = [sys.executable, "-m", "grabtwin.cli", "simulate", str(sheet), str(log)]
+    runs = {}
+    for name, extra in (("damped", ["--damping", str(GAINS)]), ("tracking", [])):
+        out = tmp_path / f"{name}.csv"
+        done = subprocess.run([*cli, "--out", str(out), "--hydraulics", "full", *extra], capture_output=True,
+                              text=True, timeout=300)
+        assert done.returncode == 0, done.stderr
+        runs[name] = read_log(out)
+    recorded = read_log(log)
+    stop = float(recorded.time[np.nonzero(np.abs(recorded["valve_slew"]) > 1e-3)[0][-1]])
+    model = mechanical_model(load_datasheet(sheet), float(recorded["cable_length"][0]))
+
+    def swing(run):
+        t = run.time
+        tangential, _ = swing_components(model, run["slew_angle"], run["luff_angle"], run["grab_x"], run["grab_y"])
+        window = (t >= stop + 10.0) & (t < stop + 16.0)  # one swing period at 5 m
+        return float(np.max(np.abs(tangential[window])))
+
+    # Measured: 0.004 m damped against 0.246 m tracking (1.6 %).
+    assert swing(runs["tracking"]) > 0.1
+    assert swing(runs["damped"]) < 0.05 * swing(runs["tracking"])
+    # The valve written is the command sent: the operator's plus the damping.
+    assert np.max(np.abs(runs["damped"]["valve_slew"] - recorded["valve_slew"])) > 0.02
+    refused = subprocess.run([*cli, "--out", str(tmp_path / "x.csv"), "--damping", str(GAINS)],
+                             capture_output=True, text=True, timeout=120)
+    assert refused.returncode == 2 and "--hydraulics full" in refused.stderr
