@@ -145,6 +145,7 @@ def build_parser() -> argparse.ArgumentParser:
     from grabtwin.assist import modes_command
     from grabtwin.assist import estimate_command
     from grabtwin.calibrate import command as calibrate_command
+    from grabtwin.commissioning import command as report_command
     from grabtwin.live import command as live_command
     from grabtwin.live import stream as stream_command
     from grabtwin.validation import commands as validation_commands
@@ -157,6 +158,7 @@ def build_parser() -> argparse.ArgumentParser:
     view_command.register(sub)
     modes_command.register(sub)
     estimate_command.register(sub)
+    report_command.register(sub)
     # --debug also after the command name (grabtwin calibrate ... --debug); a
     # suppressed default leaves the global one in place when it is not given.
     for command_parser in sub.choices.values():
