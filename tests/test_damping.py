@@ -159,9 +159,10 @@ def test_damping_files_refuse_what_they_cannot_use(tmp_path):
 def test_simulate_with_damping_replays_the_log_through_the_controller(tmp_path):
     """``grabtwin simulate --hydraulics full --damping FILE``: the log's
     valve_slew as the operator's intent, the controller on the slew valve.
-    10 s after the operator's command is back at zero the grab swings a
-    small fraction of what the undamped full twin (tracking the logged
-    slew) swings; without the full twin the option is refused."""
+    10 s after the operator's command is back at zero the twin's grab
+    swings a small fraction of what the machine's grab swung then (the log's
+    own grab sensors, no damping on the machine); without the full twin the
+    option is refused."""
     import subprocess
     import sys
 
@@ -172,14 +173,11 @@ def test_simulate_with_damping_replays_the_log_through_the_controller(tmp_path):
     sheet = FIXTURES.parent.parent / "grabtwin" / "data" / "sample" / "sample-01-slew90-L05.toml"
     log = sheet.with_suffix(".csv")
     cli = [sys.executable, "-m", "grabtwin.cli", "simulate", str(sheet), str(log)]
-    runs = {}
-    for name, extra in (("damped", ["--damping", str(GAINS)]), ("tracking", [])):
-        out = tmp_path / f"{name}.csv"
-        done = subprocess.run([*cli, "--out", str(out), "--hydraulics", "full", *extra], capture_output=True,
-                              text=True, timeout=300)
-        assert done.returncode == 0, done.stderr
-        runs[name] = read_log(out)
-    recorded = read_log(log)
+    out = tmp_path / "damped.csv"
+    done = subprocess.run([*cli, "--out", str(out), "--hydraulics", "full", "--damping", str(GAINS)],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    damped, recorded = read_log(out), read_log(log)
     stop = float(recorded.time[np.nonzero(np.abs(recorded["valve_slew"]) > 1e-3)[0][-1]])
     model = mechanical_model(load_datasheet(sheet), float(recorded["cable_length"][0]))
 
@@ -189,11 +187,12 @@ def test_simulate_with_damping_replays_the_log_through_the_controller(tmp_path):
         window = (t >= stop + 10.0) & (t < stop + 16.0)  # one swing period at 5 m
         return float(np.max(np.abs(tangential[window])))
 
-    # Measured: 0.004 m damped against 0.246 m tracking (1.6 %).
-    assert swing(runs["tracking"]) > 0.1
-    assert swing(runs["damped"]) < 0.05 * swing(runs["tracking"])
+    # Measured: 0.004 m damped; the machine's grab 0.416 m (the undamped
+    # full twin tracking the logged slew: 0.246 m).
+    assert swing(recorded) > 0.3
+    assert swing(damped) < 0.03 * swing(recorded)
     # The valve written is the command sent: the operator's plus the damping.
-    assert np.max(np.abs(runs["damped"]["valve_slew"] - recorded["valve_slew"])) > 0.02
+    assert np.max(np.abs(damped["valve_slew"] - recorded["valve_slew"])) > 0.02
     refused = subprocess.run([*cli, "--out", str(tmp_path / "x.csv"), "--damping", str(GAINS)],
                              capture_output=True, text=True, timeout=120)
     assert refused.returncode == 2 and "--hydraulics full" in refused.stderr
