@@ -144,6 +144,7 @@ def build_parser() -> argparse.ArgumentParser:
     # Commands that live with their subsystem register themselves.
     from grabtwin.assist import modes_command
     from grabtwin.assist import estimate_command
+    from grabtwin.assist import tune_command
     from grabtwin.calibrate import command as calibrate_command
     from grabtwin.commissioning import command as report_command
     from grabtwin.live import command as live_command
@@ -158,6 +159,7 @@ def build_parser() -> argparse.ArgumentParser:
     view_command.register(sub)
     modes_command.register(sub)
     estimate_command.register(sub)
+    tune_command.register(sub)
     report_command.register(sub)
     # --debug also after the command name (grabtwin calibrate ... --debug); a
     # suppressed default leaves the global one in place when it is not given.

@@ -4,8 +4,9 @@ range (grabtwin.assist.mode_survey, ``grabtwin modes``), the grab's swing
 read from the pressures and joints, the soft sensor
 (grabtwin.assist.estimator, ``grabtwin estimate``, and in ``grabtwin live``),
 and the swing damped through the slew valve (grabtwin.assist.damping, with
-its baselines in grabtwin.assist.shaping, both run in the full twin by
-grabtwin.assist.closed_loop).
+its baselines in grabtwin.assist.shaping and grabtwin.assist.pressure_pid,
+all run in the full twin by grabtwin.assist.closed_loop, its gains tuned
+there by grabtwin.assist.tune, ``grabtwin tune``).
 
 ``from grabtwin.assist import DampingController`` loads only what the
 controller needs."""
@@ -16,7 +17,8 @@ import importlib
 from typing import Any
 
 _EXPORTS = {"DampingController": "grabtwin.assist.damping", "SwingEstimator": "grabtwin.assist.estimator",
-            "InputShaper": "grabtwin.assist.shaping"}
+            "InputShaper": "grabtwin.assist.shaping", "PressurePid": "grabtwin.assist.pressure_pid",
+            "tune": "grabtwin.assist.tune"}
 __all__ = sorted(_EXPORTS)
 
 
