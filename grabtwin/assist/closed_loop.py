@@ -305,8 +305,8 @@ def replay_controlled(datasheet: Datasheet, log, controller: SlewController,
     result, its ``valve_slew`` the commands sent."""
     import time as _time
 
-    from grabtwin.twin.references import CausalReference, ZeroPhaseReference
-    from grabtwin.twin.replay import ReplayResult, _check_log_fits_machine, initial_pressures
+    from grabtwin.twin.references import CausalReference
+    from grabtwin.twin.replay import ReplayResult, _check_log_fits_machine, initial_pressures, log_reference
     from grabtwin.twin.simulated_log import simulated_columns
 
     if options.hydraulics != "full":
@@ -317,11 +317,7 @@ def replay_controlled(datasheet: Datasheet, log, controller: SlewController,
     _check_log_fits_machine(datasheet, log, options)
     t_log = log.time
     dt = options.timestep_s
-    if options.reference == "zero-phase":
-        reference = ZeroPhaseReference(log, dt=dt, cutoff_hz=options.tracking_bandwidth_hz)
-    else:
-        reference = CausalReference(t0=float(t_log[0]), dt=dt, cutoff_hz=options.tracking_bandwidth_hz)
-        reference.push(float(t_log[0]), *(float(log[c][0]) for c in ("slew_angle", "luff_angle", "cable_length")))
+    reference = log_reference(log, options)
     controller.reset()
     operator = log["valve_slew"].tolist()
     cables = log["cable_length"].tolist()

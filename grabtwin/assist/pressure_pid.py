@@ -14,9 +14,8 @@ from __future__ import annotations
 import math
 from typing import Mapping
 
+from grabtwin.assist.shaping import locked_frequency_map
 from grabtwin.io.datasheet import Datasheet
-from grabtwin.model.parameters import mechanical_model
-from grabtwin.twin.swing_modes import SwingFrequencyMap
 
 MPA = 1e6
 
@@ -46,9 +45,7 @@ class PressurePid:
 
     def _frequency_hz(self, cable_length_m: float, luff_rad: float) -> float:
         if self._map is None:
-            ds = self.datasheet
-            self._map = SwingFrequencyMap.build(mechanical_model(ds, cable_length_m), None,
-                                                cable_range_m=(ds.cable.length_min_m, ds.cable.length_max_m))
+            self._map = locked_frequency_map(self.datasheet, cable_length_m)
         return self._map.at(cable_length_m, luff_rad)[0]
 
     def step(self, time_s: float, sample: Mapping[str, float]) -> dict[str, float]:

@@ -24,6 +24,14 @@ from grabtwin.twin.swing_modes import SwingFrequencyMap
 SHAPERS = ("zv", "zvd")
 
 
+def locked_frequency_map(datasheet: Datasheet, cable_length_m: float) -> SwingFrequencyMap:
+    """The swing frequencies with the joints locked over the datasheet's
+    cable range (the soft sensor's map): what a baseline that needs only
+    the swing frequency schedules itself with."""
+    return SwingFrequencyMap.build(mechanical_model(datasheet, cable_length_m), None,
+                                   cable_range_m=(datasheet.cable.length_min_m, datasheet.cable.length_max_m))
+
+
 def shaper_impulses(kind: str, freq_hz: float, damping_ratio: float = 0.0) -> tuple[tuple[float, float], ...]:
     """((delay_s, amplitude), ...) of a ZV or ZVD shaper at this damped
     frequency; the amplitudes sum to 1, so the slew's end is the command's."""
@@ -59,9 +67,7 @@ class InputShaper:
 
     def _frequency_hz(self, cable_length_m: float, luff_rad: float) -> float:
         if self._map is None:
-            ds = self.datasheet
-            self._map = SwingFrequencyMap.build(mechanical_model(ds, cable_length_m), None,
-                                                cable_range_m=(ds.cable.length_min_m, ds.cable.length_max_m))
+            self._map = locked_frequency_map(self.datasheet, cable_length_m)
         return self._map.at(cable_length_m, luff_rad)[0]
 
     def _command_at(self, t: float) -> float:

@@ -118,16 +118,11 @@ def replay(datasheet: Datasheet, log: MachineLog, options: ReplayOptions = Repla
     _check_log_fits_machine(datasheet, log, options)
     t_log = log.time
     dt = options.timestep_s
-    if options.reference == "zero-phase":
-        reference = ZeroPhaseReference(log, dt=dt, cutoff_hz=options.tracking_bandwidth_hz)
-    else:
-        reference = CausalReference(t0=float(t_log[0]), dt=dt, cutoff_hz=options.tracking_bandwidth_hz)
+    reference = log_reference(log, options)
 
     with Twin(
         datasheet, float(log["cable_length"][0]), backend=options.backend, timestep_s=dt, options=options.model
     ) as twin:
-        if isinstance(reference, CausalReference):
-            reference.push(float(t_log[0]), *(float(log[c][0]) for c in ("slew_angle", "luff_angle", "cable_length")))
         slew0, slew_rate0, luff0, luff_rate0 = reference.start()
         twin.place(slew0, luff0, slew_rate=slew_rate0, luff_rate=luff_rate0)
         slew_drive, luff_drive = open_drives(datasheet, twin.model, options, luff0, float(t_log[0]),
@@ -153,6 +148,18 @@ def replay(datasheet: Datasheet, log: MachineLog, options: ReplayOptions = Repla
         columns=columns, backend=options.backend, timestep_s=dt, segments=twin.model.segments,
         wall_time_s=wall, simulated_time_s=float(core.time - dt - t_log[0]),
     )
+
+
+def log_reference(log: MachineLog, options: ReplayOptions):
+    """The drives' references for a log, as ``options.reference`` says:
+    zero-phase (the whole log known), or causal with its first sample
+    pushed (the others are pushed as the replay reaches them)."""
+    dt = options.timestep_s
+    if options.reference == "zero-phase":
+        return ZeroPhaseReference(log, dt=dt, cutoff_hz=options.tracking_bandwidth_hz)
+    reference = CausalReference(t0=float(log.time[0]), dt=dt, cutoff_hz=options.tracking_bandwidth_hz)
+    reference.push(float(log.time[0]), *(float(log[c][0]) for c in ("slew_angle", "luff_angle", "cable_length")))
+    return reference
 
 
 # Samples per advance of the core: the divergence check runs between them,
