@@ -300,20 +300,13 @@ def _resolve_lengths(ds, source: str, cable_lengths, style: OptionStyle) -> tupl
 
 
 def _executor(workers: int | None, scheduler: str | None, style: OptionStyle):
-    from grabtwin.calibrate.executors import DaskExecutor, LocalProcessExecutor
+    from grabtwin.calibrate.executors import open_executor
 
-    if scheduler is not None:
-        if workers is not None:
-            raise TuneInputError(f"give {_opt('workers', style)} or {_opt('scheduler', style)}, not both "
-                                 "(dask workers are the scheduler's)")
-        try:
-            return DaskExecutor(scheduler), f"dask scheduler {scheduler}"
-        except ImportError as exc:
-            raise TuneInputError(str(exc)) from None
-        except OSError as exc:
-            raise TuneInputError(f"{_opt('scheduler', style)} {scheduler}: cannot connect: {exc}") from None
+    if scheduler is not None and workers is not None:
+        raise TuneInputError(f"give {_opt('workers', style)} or {_opt('scheduler', style)}, not both "
+                             "(dask workers are the scheduler's)")
     n = 1 if workers is None else _check_count(_opt("workers", style), workers, 1)
-    return LocalProcessExecutor(n), f"{n} worker{'s' * (n > 1)}"
+    return open_executor(n, scheduler, option=lambda name: _opt(name, style), bad_input=TuneInputError)
 
 
 def _values_sha256(ds) -> str:

@@ -248,20 +248,13 @@ def _refine_settings(refiner: str | None, style: OptionStyle):
 
 
 def _executor(workers: int | None, scheduler: str | None, style: OptionStyle):
-    from grabtwin.calibrate.executors import DaskExecutor, LocalProcessExecutor
+    from grabtwin.calibrate.executors import open_executor
 
-    if scheduler is not None:
-        if workers is not None:
-            raise CalibrateInputError(f"give {_name('workers', style)} or {_name('scheduler', style)}, not both "
-                                      "(dask workers are the scheduler's)")
-        try:
-            return DaskExecutor(scheduler), f"dask scheduler {scheduler}"
-        except ImportError as exc:
-            raise CalibrateInputError(str(exc)) from None
-        except OSError as exc:
-            raise CalibrateInputError(f"{_name('scheduler', style)} {scheduler}: cannot connect: {exc}") from None
-    n = workers if workers is not None else _default_workers()
-    return LocalProcessExecutor(n), f"{n} worker{'s' * (n > 1)}"
+    if scheduler is not None and workers is not None:
+        raise CalibrateInputError(f"give {_name('workers', style)} or {_name('scheduler', style)}, not both "
+                                  "(dask workers are the scheduler's)")
+    return open_executor(workers if workers is not None else _default_workers(), scheduler,
+                         option=lambda n: _name(n, style), bad_input=CalibrateInputError)
 
 
 def replay_options_for(backend: str = "pybullet", hydraulics: str = "none", slew_mapping: str | Path | None = None,

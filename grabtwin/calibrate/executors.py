@@ -275,3 +275,21 @@ class DaskExecutor:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def open_executor(workers: int, scheduler: str | None, *, option: Callable[[str], str],
+                  bad_input: Callable[[str], Exception]) -> tuple[Any, str]:
+    """The executor a command's options ask for, and a label for it:
+    ``scheduler`` (a Dask scheduler's address) or ``workers`` local
+    processes. ``option(name)`` is how the caller spells an option in its
+    messages (``--workers`` or ``workers=``); ``bad_input(message)`` the
+    exception it raises for bad input. A scheduler given beside an explicit
+    worker count is refused by the caller (it alone knows which was given)."""
+    if scheduler is not None:
+        try:
+            return DaskExecutor(scheduler), f"dask scheduler {scheduler}"
+        except ImportError as exc:
+            raise bad_input(str(exc)) from None
+        except OSError as exc:
+            raise bad_input(f"{option('scheduler')} {scheduler}: cannot connect: {exc}") from None
+    return LocalProcessExecutor(workers), f"{workers} worker{'s' * (workers > 1)}"
