@@ -7,10 +7,11 @@ For each hydraulics mode: ``grabtwin live`` (its own process, pinned to one
 core, as onboard) is fed the bundled 100 Hz sample looped by ``grabtwin
 stream`` at real time (×1, pinned to the other core) for --minutes of wall
 time; the figures are the runtime's own summary.json (lateness from the
-datagram's kernel receive timestamp to the twin having simulated up to its
-machine time; an overrun is lateness beyond the interval to the next sample;
-the samples that arrived while the twin was being built at the first one are
-its start-up, reported apart)
+datagram's arrival (the kernel's receive timestamp where Python exposes
+SO_TIMESTAMPNS, the moment it is read otherwise) to the twin having
+simulated up to its machine time; an overrun is lateness beyond the interval
+to the next sample; the samples from the first one until the twin has caught
+up with the stream after building itself are its start-up, reported apart)
 and its resident memory (VmRSS) after the warm-up (60 s, or a fifth of a shorter
 run: the first recording parts filled, the allocator's pools grown) and at
 the end. Then

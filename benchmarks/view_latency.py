@@ -21,7 +21,13 @@ time shown, stamped with Date.now() at the next animation frame (the frame
 that paints it). Sample-to-screen latency: that stamp minus the wall time
 the player sent the sample of that machine time (the last one at or before
 it; both clocks are this machine's CLOCK_REALTIME). Update rate: distinct
-times shown per second. Lateness p99: the twin's summary.json. Where the
+times shown per second. Twin lateness: the p99 of summary.json (every sample
+after the twin's start-up) and the steady-state p99, from timing.parquet,
+of the samples arriving after the first WARMUP_S (3 s, as the browser's
+figures skip); "within 10 %" is judged on the steady state, where a run's
+one-off transients (a start-up that took a little longer, the page's first
+results) do not decide it; beside it, each run's overruns (the share of
+steady-state samples later than the interval to the next). Where the
 browser's time goes: the frames the 3D canvas draws (WebGL draw calls, per
 animation frame) and the CPU of chromium's GPU process (SwiftShader), its
 renderer and the view over the same seconds (/proc). The figures are
@@ -47,6 +53,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pyarrow.parquet as pq
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLES = ROOT / "grabtwin" / "data" / "sample"
@@ -56,6 +63,10 @@ CLI = [sys.executable, "-m", "grabtwin.cli"]
 # As onboard: the twin has a core of its own (core 0); the player, the view and
 # the browser share the other (this process and its children: core 1).
 TWIN_CORE = ["taskset", "-c", "0"] if shutil.which("taskset") and os.cpu_count() >= 2 else []
+# The first seconds of a run are left out of the browser's figures and of the
+# steady-state lateness: the twin is built at the first sample, the page gets
+# its first results.
+WARMUP_S = 3.0
 
 OBSERVER = """
 () => {
@@ -183,11 +194,11 @@ def one_run(browser, seconds: float, speed: float, publish_rate: float, with_vie
                                   kwargs={"speed": speed, "loop": True, "stop_event": halt, "on_sent": on_sent},
                                   daemon=True)
         player.start()
-        time.sleep(min(3.0, seconds / 2))  # as below: the first seconds are left out
+        time.sleep(min(WARMUP_S, seconds / 2))  # as below: the first seconds are left out
         cpu0, frames0, wall0 = cpu_seconds(descendants(os.getpid())), 0, time.monotonic()
         if page is not None:
             frames0 = page.evaluate("window.__glFrames")
-        time.sleep(seconds - min(3.0, seconds / 2))
+        time.sleep(seconds - min(WARMUP_S, seconds / 2))
         cpu1, wall1 = cpu_seconds(descendants(os.getpid())), time.monotonic()
         shown = page.evaluate("window.__shown") if page is not None else []
         frames = (page.evaluate("window.__glFrames") - frames0) if page is not None else 0
@@ -195,6 +206,7 @@ def one_run(browser, seconds: float, speed: float, publish_rate: float, with_vie
         player.join()
         stop(live)
         summary = json.loads((out / "summary.json").read_text())
+        timing = pq.read_table(out / "timing.parquet", columns=["time", "arrival_s", "lateness_s"]).to_pydict()
     finally:
         if page is not None:
             page.close()
@@ -202,12 +214,20 @@ def one_run(browser, seconds: float, speed: float, publish_rate: float, with_vie
         if hog is not None:
             hog.kill()
             hog.wait()
-    result = {"lateness_p99_ms": summary["lateness_p99_s"] * 1e3, "accepted": summary["accepted"]}
+    arrival, late = np.array(timing["arrival_s"]), np.array(timing["lateness_s"])
+    steady = arrival > arrival[0] + WARMUP_S
+    # An overrun: later than the machine-time interval to the next sample (the last has none).
+    overrun = late[:-1] > np.diff(timing["time"])
+    result = {"lateness_p99_ms": summary["lateness_p99_s"] * 1e3,
+              "steady_p99_ms": float(np.percentile(late[steady], 99)) * 1e3,
+              "steady_overruns_pct": float(np.mean(overrun[steady[:-1]])) * 100,
+              "overruns": summary["overruns"], "startup_ms": summary["startup_s"] * 1e3,
+              "accepted": summary["accepted"]}
     if with_view:
         # Skip the first seconds (the twin is built at the first sample; the page's first results).
         shown = [(w / 1e3, t) for w, t in shown]
         st, sw = np.array(sent_time), np.array(sent_wall)
-        start = sw[0] + 3.0
+        start = sw[0] + WARMUP_S
         shown = [(w, t) for w, t in shown if w > start]
         lat = []
         for wall, t in shown:
@@ -264,6 +284,7 @@ def main() -> None:
         return statistics.median(r[key] for r in runs[mode])
 
     p99_without, p99_with = med("without", "lateness_p99_ms"), med("with", "lateness_p99_ms")
+    steady_without, steady_with = med("without", "steady_p99_ms"), med("with", "steady_p99_ms")
     twin = f"--realtime {args.priority}" if args.priority else "normal priority"
     print(f"\nmedian of {args.repeats} ({args.seconds:g} s each, publish {args.publish_rate:g} Hz, "
           f"stream x{args.speed:g}, twin {twin}):")
@@ -274,14 +295,24 @@ def main() -> None:
           f"{med('with', 'gpu_ms_per_gl_frame'):.0f} ms of CPU per frame")
     print(f"  CPU, of a core          GPU process {med('with', 'gpu_cores'):.2f}, renderer "
           f"{med('with', 'renderer_cores'):.2f}, view {med('with', 'view_cores'):.2f}")
-    each = "; ".join(f"{m} " + ", ".join(f"{r['lateness_p99_ms']:.2f}" for r in runs[m]) for m in modes)
-    print(f"  twin lateness p99       without view {p99_without:.2f} ms, with view {p99_with:.2f} ms: "
-          f"ratio {p99_with / p99_without:.3f} ({(p99_with / p99_without - 1) * 100:+.1f} %; "
-          f"within 10 %: {'yes' if p99_with <= 1.1 * p99_without else 'no'})")
-    print(f"  each repeat, ms         {each}")
+
+    def each(key, fmt="{:.2f}"):
+        return "; ".join(f"{m} " + ", ".join(fmt.format(r[key]) for r in runs[m]) for m in modes)
+
+    print(f"  twin lateness p99, steady state (after {WARMUP_S:g} s, timing.parquet): without view "
+          f"{steady_without:.2f} ms, with view {steady_with:.2f} ms: ratio {steady_with / steady_without:.3f} "
+          f"({(steady_with / steady_without - 1) * 100:+.1f} %; "
+          f"within 10 %: {'yes' if steady_with <= 1.1 * steady_without else 'no'})")
+    print(f"    each repeat, ms       {each('steady_p99_ms')}")
+    print(f"  twin lateness p99, after start-up (summary.json): without view {p99_without:.2f} ms, with view "
+          f"{p99_with:.2f} ms: ratio {p99_with / p99_without:.3f} ({(p99_with / p99_without - 1) * 100:+.1f} %)")
+    print(f"    each repeat, ms       {each('lateness_p99_ms')}")
+    print(f"  overruns, steady state  each repeat, % of samples: {each('steady_overruns_pct', '{:.3f}')}")
+    print(f"  overruns, after start-up (summary.json), each repeat: {each('overruns', '{:d}')}")
+    print(f"  start-up (summary.json) each repeat, ms: {each('startup_ms', '{:.0f}')}")
     if args.control:
-        print(f"  control: no view, core 1 busy: twin lateness p99 {med('busy', 'lateness_p99_ms'):.2f} ms "
-              f"({(med('busy', 'lateness_p99_ms') / p99_without - 1) * 100:+.1f} %)")
+        print(f"  control: no view, core 1 busy: twin lateness p99, steady state {med('busy', 'steady_p99_ms'):.2f} "
+              f"ms ({(med('busy', 'steady_p99_ms') / steady_without - 1) * 100:+.1f} %)")
 
 
 if __name__ == "__main__":

@@ -133,12 +133,14 @@ def test_live_equals_offline(tmp_path, backend):
     assert rec.summary["accepted"] == recorded.n_samples and rec.summary["malformed"] == 0
     np.testing.assert_array_equal(rec.input.time, recorded.time)
     np.testing.assert_array_equal(rec.twin.time, recorded.time)
-    # The results carry the twin's state and the swing frequencies at it.
+    # The results carry the twin's state and the swing frequencies at it,
+    # from the first (the maps are built with the twin).
     ok = [r for _, r in sub.results if r["status"] == "ok"]
     assert ok, [r["status"] for _, r in sub.results]
+    for key in ("freq_tangential", "freq_radial", "swing_tangential", "swing_radial", "grab_x"):
+        assert all(isinstance(r[key], float) and math.isfinite(r[key]) for r in ok), key
     last = ok[-1]
-    for key in ("freq_tangential", "freq_radial", "swing_tangential", "swing_radial", "grab_x", "lateness_p99"):
-        assert isinstance(last[key], float) and math.isfinite(last[key]), key
+    assert isinstance(last["lateness_p99"], float) and math.isfinite(last["lateness_p99"])
     assert last["freq_tangential"] == pytest.approx(offline.frequency_hz, rel=0.01)
     # The soft sensor runs on the streamed samples: the published estimate is
     # `grabtwin estimate`'s of the same log at the result's time (the same
@@ -146,15 +148,14 @@ def test_live_equals_offline(tmp_path, backend):
     from grabtwin.assist.estimate import estimate_log
 
     estimate = estimate_log(load_datasheet(DATASHEET), recorded)
-    # From the first (once its map is built beside the stepping) in every result.
-    first = next(i for i, r in enumerate(ok) if r["est_swing_tangential"] is not None)
-    published = ok[first:]
-    assert all(r["est_swing_tangential"] is not None for r in published) and len(published) > len(ok) // 2
+    # In every result from the first: the soft sensor is built with the twin.
     # A result's time is the twin's, up to one 2 ms step past its last sample.
-    rows = np.searchsorted(recorded.time, [r["time"] for r in published], side="right") - 1
+    rows = np.searchsorted(recorded.time, [r["time"] for r in ok], side="right") - 1
+    assert rows[0] >= 0
     for key in ("est_swing_tangential", "est_swing_radial"):
+        assert all(isinstance(r[key], float) for r in ok), key
         # Measured: equal to the last digit the stream carries.
-        np.testing.assert_allclose([r[key] for r in published], estimate[key][rows], atol=1e-9, rtol=0)
+        np.testing.assert_allclose([r[key] for r in ok], estimate[key][rows], atol=1e-9, rtol=0)
 
 
 def test_hostile_stream(tmp_path):
@@ -163,11 +164,13 @@ def test_hostile_stream(tmp_path):
     sample once, goes stale in the silence and comes back."""
     ds, log = sample("sample-01-slew90-L05")
     cut = tmp_path / "cut.csv"
-    keep = log.time < log.time[0] + 16.0
+    keep = log.time < log.time[0] + 24.0
     write_log(cut, {k: v[keep] for k, v in log.columns.items()})
     speed = 4.0  # a silence of 8 s of machine time is 2 s of wall time
+    # The silence 3 s of wall time in: after the start-up (the build, ~0.6 s,
+    # and the catch-up on what queued meanwhile), however loaded the machine.
     datagrams, expected = hostile_datagrams(read_log(cut), seed=7, malformed=0.05, duplicate=0.01, reorder=0.01,
-                                            lost=0.01, silence_at_s=6.0, silence_s=8.0)
+                                            lost=0.01, silence_at_s=12.0, silence_s=8.0)
     sub = Subscriber()
     proc, port = start_live(tmp_path / "rec", publish=sub.address)
     try:
@@ -195,17 +198,20 @@ def test_hostile_stream(tmp_path):
 
 
 def test_sigterm_mid_stream_leaves_a_complete_recording(tmp_path):
-    proc, port = start_live(tmp_path / "rec")
+    sub = Subscriber()
+    proc, port = start_live(tmp_path / "rec", publish=sub.address)
     streamer = subprocess.Popen([*CLI, "stream", str(LOG), "--to", f"127.0.0.1:{port}", "--speed", "4"],
                                 stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     try:
-        time.sleep(3.0)
+        sub.wait_for_accepted(1)  # the twin built at the first sample (its start-up: ~0.6 s)
+        time.sleep(2.0)
         took = stop_live(proc)
     finally:
         streamer.kill()
         streamer.wait()
         if proc.poll() is None:
             proc.kill()
+        sub.close()
     assert took < 2.0
     rec = read_recording(tmp_path / "rec")
     assert rec.summary["accepted"] == rec.input.n_samples == rec.twin.n_samples > 100
@@ -218,7 +224,8 @@ def test_kill_9_loses_at_most_the_last_second(tmp_path):
     streamer = subprocess.Popen([*CLI, "stream", str(LOG), "--to", f"127.0.0.1:{port}", "--speed", "4"],
                                 stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     try:
-        time.sleep(4.0)
+        sub.wait_for_accepted(1)  # the twin built at the first sample (its start-up: ~0.6 s)
+        time.sleep(3.0)
         killed_at = time.monotonic()
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(timeout=10)
@@ -264,6 +271,60 @@ def test_lateness_percentiles_within_their_bin():
         assert s[f"p{q}"] == pytest.approx(np.percentile(values, q), rel=0.008)
 
 
+def test_startup_is_reported_apart_from_the_running_twin(tmp_path):
+    """The twin, its frequency maps and soft sensor are built at the first
+    sample (~0.6 s), in the way of the samples streamed meanwhile (here x4,
+    400 a second). Those, and the ones queued behind them, are the start-up
+    until the twin has caught up with the stream; their lateness is in the
+    startup_* figures only, the running lateness and overruns are the rest's
+    (recomputed from timing.parquet)."""
+    from grabtwin.live.runtime import CATCH_UP_MAX_S
+
+    ds, log = sample("sample-01-slew90-L05")
+    cut = tmp_path / "cut.csv"
+    keep = log.time < log.time[0] + 32.0  # 8 s of wall time
+    write_log(cut, {k: v[keep] for k, v in log.columns.items()})
+    n = int(keep.sum())
+    sub = Subscriber()
+    proc, port = start_live(tmp_path / "rec", publish=sub.address)
+    try:
+        subprocess.run([*CLI, "stream", str(cut), "--to", f"127.0.0.1:{port}", "--speed", "4"], check=True,
+                       capture_output=True, timeout=60)
+        sub.wait_for_accepted(n)  # a loaded machine may leave the twin behind
+        stop_live(proc)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        sub.close()
+    rec = read_recording(tmp_path / "rec")
+    s, timing = rec.summary, rec.timing
+    assert s["accepted"] == n and s["lost"] == 0 and s["unprocessed"] == 0, s
+    np.testing.assert_array_equal(timing["seq"], np.arange(n))
+    arrival, done, late = timing["arrival_s"], timing["done_s"], timing["lateness_s"]
+    k = s["startup_samples"]
+    assert done[k - 1] - done[0] < CATCH_UP_MAX_S, "it did not catch up at 400 samples a second (a loaded machine?)"
+    # All that were taken while the first was being built (the loop takes
+    # what waits between the build's parts) are start-up ones...
+    waited = int(np.sum(arrival < done[0]))
+    assert 10 < waited <= k < n // 2, (waited, k)
+    # ...up to the first the twin was done with before the next arrived (it
+    # was not there yet when the twin looked, right after the step).
+    assert arrival[k] > done[k - 1]
+    # Its wall time is from the build's start (after the first arrived,
+    # before it was done) to the last one done.
+    assert done[k - 1] - done[0] < s["startup_s"] <= done[k - 1] - arrival[0]
+    assert s["startup_lateness_max_s"] == late[:k].max()
+    # The running figures are the rest's, exactly (the percentiles to their
+    # bin: 1.16 % wide, its geometric middle within 0.6 % of any in it).
+    rest = late[k:]
+    assert s["lateness_max_s"] == rest.max() < s["startup_lateness_max_s"]
+    for q in (50, 99):
+        exact = np.sort(rest)[math.ceil(q / 100.0 * len(rest)) - 1]  # the order statistic the histogram bins
+        assert s[f"lateness_p{q}_s"] == pytest.approx(exact, rel=0.006)
+    interval = np.diff(timing["time"][k:])
+    assert s["overruns"] == int(np.sum(rest[:-1] > interval))
+
+
 def test_a_twin_that_falls_behind_catches_up_without_dropping(tmp_path):
     """Streamed 40x faster than real time the twin cannot keep up (each
     sample costs it more than the 0.25 ms the stream leaves): samples wait in
@@ -281,11 +342,20 @@ def test_a_twin_that_falls_behind_catches_up_without_dropping(tmp_path):
             proc.kill()
         sub.close()
     rec = read_recording(tmp_path / "rec")
-    assert rec.summary["accepted"] == n and rec.summary["lost"] == 0 and rec.summary["duplicate"] == 0
+    assert rec.summary["accepted"] == n and rec.summary["lost"] == 0 and rec.summary["duplicate"] == 0, rec.summary
     assert rec.summary["overflowed"] == 0 and rec.summary["unprocessed"] == 0
     assert rec.summary["overruns"] > 0  # it did fall behind
     assert rec.summary["lateness_max_s"] > 0.1
     np.testing.assert_array_equal(rec.timing["seq"], np.arange(n))
+    # Never caught up: its start-up ended CATCH_UP_MAX_S after the first
+    # sample was done, and the samples after it count as the running twin's
+    # (the lateness and overruns above).
+    from grabtwin.live.runtime import CATCH_UP_MAX_S
+
+    k = rec.summary["startup_samples"]
+    done = rec.timing["done_s"]
+    assert 1 < k < n
+    assert done[k - 2] - done[0] < CATCH_UP_MAX_S <= done[k - 1] - done[0]
 
 
 def test_the_lateness_window_stays_bounded_without_a_subscriber():

@@ -8,7 +8,7 @@ runtime starts:
 
 - ``SCHED_FIFO`` at PRIORITY (1-99, default 50) for that thread, with
   ``SCHED_RESET_ON_FORK``: the threads it starts afterwards (the recorder's
-  writer, the frequency map's builder) and any child process run at normal
+  writer) and any child process run at normal
   priority, so they never take the core from the stepping. Threads that
   were there before (numpy's BLAS pool) keep normal priority too.
 - Memory locked: ``mlockall(MCL_CURRENT | MCL_FUTURE | MCL_ONFAULT)``. The

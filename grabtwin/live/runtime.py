@@ -14,6 +14,15 @@ receive timestamp, SO_TIMESTAMPNS, where the platform has it; the moment it
 was read otherwise) to the moment the twin has simulated up to its machine
 time. A sample whose lateness exceeds the machine-time interval to the next
 accepted sample is an overrun.
+
+The twin is built at the first accepted sample, its frequency maps and soft
+sensor with it, in this thread too: built in a thread beside the stepping,
+the maps held the GIL against it (the first running samples fell up to
+~15 ms behind) and the soft sensor then caught up on the samples that had
+waited for it in one go (one sample ~11 ms late), transients that landed at
+random in the running lateness percentiles. Built in the way, their cost is
+paid once, at a known moment, and reported apart: the start-up lasts until
+the twin has caught up with the stream (run_live says exactly when).
 """
 
 from __future__ import annotations
@@ -40,12 +49,15 @@ from grabtwin.twin.replay import ReplayOptions, open_drives
 from grabtwin.twin.simulated_log import simulated_columns, swing_components
 from grabtwin.twin.swing_modes import SwingFrequencyMap
 
-SOCKET_BUFFER_BYTES = 8 << 20  # ~30 s of a 1 kHz stream waiting while the twin catches up
+SOCKET_BUFFER_BYTES = 8 << 20  # where granted: 6553 sample datagrams (measured, loopback), 6.5 s at 1 kHz
 LATENESS_WINDOW_S = 10.0  # lateness_p99 in the results: over this much wall time
 MAX_WAIT_S = 0.05  # the longest the loop blocks: the bound on reacting to a stop
 PRESSURE_SAMPLE_COLUMNS = ("p_slew_a", "p_slew_b", "p_luff_piston", "p_luff_rod")
-# Samples kept for the soft sensor while its map is built (~0.5 s; a minute at 1 kHz).
-ESTIMATOR_BACKLOG = 60_000
+# The longest catch-up after the first sample is done (at 100 Hz the twin
+# catches up in about 0.1 s): a twin still behind the stream after this is not
+# starting but falling behind, which its running lateness and overruns must
+# show, not the start-up figures hide.
+CATCH_UP_MAX_S = 2.0
 
 
 @dataclass(frozen=True)
@@ -76,7 +88,8 @@ class _Clock:
 
 class _Receiver:
     """The UDP socket and a queue in front of it, with the arrival time of
-    each datagram (the kernel's receive timestamp).
+    each datagram (the kernel's receive timestamp where Python exposes
+    SO_TIMESTAMPNS, the moment it is read otherwise).
 
     The kernel's buffer alone holds a few thousand datagrams (8 MB where the
     system allows it); a twin that falls behind a fast stream for longer
@@ -134,13 +147,18 @@ class _Receiver:
         else:
             self._queue.append(got)
 
-    def receive(self, timeout_s: float) -> tuple[bytes, float] | None:
-        """The oldest datagram not yet taken and its arrival time, or None
-        when none came within timeout_s."""
+    def take_waiting(self) -> int:
+        """Take all that waits on the socket into the queue; the backlog then
+        (0: nothing waits anywhere, the twin has caught up with the stream)."""
         self.sock.setblocking(False)
         while (got := self._read()) is not None:
             self._keep(got)
-        if not self._queue:
+        return len(self._queue)
+
+    def receive(self, timeout_s: float) -> tuple[bytes, float] | None:
+        """The oldest datagram not yet taken and its arrival time, or None
+        when none came within timeout_s."""
+        if not self.take_waiting():
             self.sock.settimeout(max(timeout_s, 0.0))
             got = self._read()
             if got is None:
@@ -230,9 +248,15 @@ class _TwinRows:
 
 
 class _LiveTwin:
-    """The twin, its core and its references, built at the first sample."""
+    """The twin, its core, its references, its frequency maps and the soft
+    sensor, all built at the first sample before it is stepped (see the
+    module's docstring for why not beside the stepping)."""
 
-    def __init__(self, ds: Datasheet, options: ReplayOptions, first: Sample, recorder: Recorder):
+    def __init__(self, ds: Datasheet, options: ReplayOptions, first: Sample, recorder: Recorder,
+                 between=lambda: None):
+        """``between()`` is called between the parts of the build: the loop
+        does not take datagrams meanwhile, and the kernel's buffer holds only
+        a few thousand (the receiver's queue holds many more)."""
         v = first.values
         self.reference = CausalReference(t0=first.time, dt=options.timestep_s, cutoff_hz=options.tracking_bandwidth_hz)
         self.reference.push(first.time, v["slew_angle"], v["luff_angle"], v["cable_length"],
@@ -240,6 +264,7 @@ class _LiveTwin:
         self.twin = Twin(ds, v["cable_length"], backend=options.backend, timestep_s=options.timestep_s,
                          options=options.model)
         try:
+            between()
             slew0, slew_rate0, luff0, luff_rate0 = self.reference.start()
             self.twin.place(slew0, luff0, slew_rate=slew_rate0, luff_rate=luff_rate0)
             pressures = {c: v[c] for c in PRESSURE_SAMPLE_COLUMNS if math.isfinite(v.get(c, math.nan))}
@@ -247,28 +272,21 @@ class _LiveTwin:
             self.core = SteppingCore(self.twin, slew, luff, self.reference, t0=first.time)
             self.rows = _TwinRows(ds, self.core, recorder)
             self.core.observers.append(self.rows)
-            # The frequency map (~0.2 s) is built beside the stepping, not in
-            # its way: numpy's eigen solver runs without the GIL. The results
-            # carry no frequencies until it is there.
-            self.frequencies: SwingFrequencyMap | None = None
-            # The soft sensor (grabtwin.assist.estimator) reads the swing from
-            # the streamed pressures; its locked-joint map is built in the
-            # same thread, and the samples that come before it are kept and
-            # fed to it when it is there, so that it sees the whole stream.
-            self.estimator: SwingEstimator | None = None
-            self.estimate: SwingEstimate | None = None
-            self._estimator_built: SwingEstimator | None = None
-            self._waiting: collections.deque[Sample] = collections.deque(maxlen=ESTIMATOR_BACKLOG)
+            # The maps (~0.2-0.3 s each) are built here, in the way of the
+            # first samples, not beside them: a thread of their own held the
+            # GIL against the stepping. So the first result already carries
+            # the frequencies, and the soft sensor (grabtwin.assist.estimator,
+            # the swing read from the streamed pressures) sees every sample as
+            # it is stepped, in the stream's order, as `grabtwin estimate` does.
             model = self.twin.model
-
-            def build_map():
-                self.frequencies = SwingFrequencyMap.for_twin(ds, model, luff0, options)
-                locked = SwingFrequencyMap.build(model, None, cable_range_m=(ds.cable.length_min_m,
-                                                                             ds.cable.length_max_m))
-                self._estimator_built = SwingEstimator(ds, locked)
-
-            self._map_thread = threading.Thread(target=build_map, name="grabtwin-frequency-map", daemon=True)
-            self._map_thread.start()
+            between()
+            self.frequencies = SwingFrequencyMap.for_twin(ds, model, luff0, options)
+            between()
+            locked = SwingFrequencyMap.build(model, None, cable_range_m=(ds.cable.length_min_m,
+                                                                         ds.cable.length_max_m))
+            between()
+            self.estimator = SwingEstimator(ds, locked)
+            self.estimate: SwingEstimate | None = None
         except BaseException:
             self.twin.close()
             raise
@@ -283,23 +301,10 @@ class _LiveTwin:
             v = sample.values
             self.reference.push(sample.time, v["slew_angle"], v["luff_angle"], v["cable_length"])
         frames = self.core.advance((sample.time,))
-        self._estimate(sample)
+        self.estimate = self.estimator.step(sample.time, sample.values)
         return frames
 
-    def _estimate(self, sample: Sample) -> None:
-        if self.estimator is None:
-            self._waiting.append(sample)
-            if self._estimator_built is None:
-                return
-            self.estimator = self._estimator_built
-            waiting, self._waiting = self._waiting, None
-            for s in waiting:
-                self.estimate = self.estimator.step(s.time, s.values)
-            return
-        self.estimate = self.estimator.step(sample.time, sample.values)
-
     def close(self) -> None:
-        self._map_thread.join()
         try:
             self.core.close()
         finally:
@@ -321,7 +326,9 @@ class LiveSummary:
     # and still waiting when the twin was stopped.
     overflowed: int = 0
     unprocessed: int = 0
-    # Building the twin at the first sample, and the samples that waited for it.
+    # The start-up: from the start of building the twin at the first sample
+    # to the twin having caught up with the stream, and the samples taken in
+    # it (the first included), apart from the running lateness and overruns.
     startup_s: float = math.nan
     startup_samples: int = 0
     startup_lateness_max_s: float = math.nan
@@ -360,10 +367,15 @@ def run_live(ds: Datasheet, options: LiveOptions, *, stop: threading.Event | Non
     ``ready(address)`` is called once the socket listens.
 
     The twin is built at the first accepted sample (its cable length is the
-    model's); the samples that arrive while it is being built are its
-    start-up: their lateness is recorded (timing.parquet) and summed up in
-    the summary's ``startup_*`` figures, apart from the running twin's
-    lateness percentiles and overruns."""
+    model's), then works off the samples that queued meanwhile. Its start-up
+    lasts from the start of the build to the first accepted sample after
+    which no datagram waits, in the socket or the receiver's queue, once it
+    is stepped (the twin has caught up with the stream), or at the latest
+    CATCH_UP_MAX_S after the first sample was done. The start-up samples,
+    that last one included, are recorded (timing.parquet) like the others
+    but summed up in the summary's ``startup_*`` figures (``startup_s`` its
+    wall time), apart from the running twin's lateness percentiles and
+    overruns: they measure the build, once, not the twin keeping up."""
     stop = stop or threading.Event()
     _prepare(options.twin)
     clock = _Clock()
@@ -379,7 +391,8 @@ def run_live(ds: Datasheet, options: LiveOptions, *, stop: threading.Event | Non
     live: _LiveTwin | None = None
     stepping_s = 0.0
     overruns = 0
-    built_at: float | None = None  # when the twin was built (at the first sample)
+    starting = True  # until the twin has caught up with the stream after its build
+    build_start = built = math.nan
     startup_s = math.nan
     startup_samples = 0
     startup_max = 0.0
@@ -405,24 +418,28 @@ def run_live(ds: Datasheet, options: LiveOptions, *, stop: threading.Event | Non
                 data, arrival = got
                 sample = gate.offer(data)
                 if sample is not None:
-                    t_start = clock.now()
                     if live is None:
-                        live = _LiveTwin(ds, options.twin, sample, recorder)
+                        build_start = clock.now()
+                        live = _LiveTwin(ds, options.twin, sample, recorder, between=receiver.take_waiting)
+                    # After the build: the real-time factor is the stepping's, not the start-up's.
+                    t_start = clock.now()
                     live.advance(sample)  # its observer records the simulated rows
                     done = clock.now()
-                    if built_at is None:
-                        built_at = done
-                        startup_s = done - t_start
                     stepping_s += done - t_start
                     late = done - arrival
-                    # An overrun is the previous sample's: later than the interval to this one.
-                    if previous is not None and previous[1] > sample.time - previous[0]:
-                        overruns += 1
-                    if arrival <= built_at:  # waited for the twin to be built
+                    if starting:
+                        if startup_samples == 0:
+                            built = done  # its step is the build's too: the soft sensor opens its model at it
                         startup_samples += 1
                         startup_max = max(startup_max, late)
-                        previous = None
+                        # Caught up: what comes next is the running twin's.
+                        if done - built >= CATCH_UP_MAX_S or receiver.take_waiting() == 0:
+                            starting = False
+                            startup_s = done - build_start
                     else:
+                        # An overrun is the previous sample's: later than the interval to this one.
+                        if previous is not None and previous[1] > sample.time - previous[0]:
+                            overruns += 1
                         lateness.add(done, late)
                         previous = (sample.time, late)
                     recorder.append_sample(sample)
@@ -445,6 +462,8 @@ def run_live(ds: Datasheet, options: LiveOptions, *, stop: threading.Event | Non
                     result_seq += 1
                 next_publish = max(next_publish + period, now)
     finally:
+        if starting and startup_samples:  # stopped before it caught up: as long as it lasted
+            startup_s = last_accept_wall - build_start
         wall = clock.now() - started
         simulated = 0.0 if live is None else live.core.time - live.core.t0
         summary = LiveSummary(
@@ -474,7 +493,7 @@ def _result(seq: int, status: str, live: _LiveTwin | None, row: dict[str, float]
     result = {"seq": seq, "time": None if live is None else live.core.time, "status": status}
     for name in RESULT_STATE:
         result[name] = row.get(name)
-    if live is not None and row and live.frequencies is not None:
+    if live is not None and row:
         result["freq_tangential"], result["freq_radial"] = live.frequencies.at(row["cable_length"], row["luff_angle"])
     else:
         result["freq_tangential"] = result["freq_radial"] = None
