@@ -367,3 +367,37 @@ def test_the_lateness_window_stays_bounded_without_a_subscriber():
     for k in range(50_000):
         lat.add(k * 1e-3, 1e-3)  # 50 s of a 1 kHz stream
     assert len(lat._recent) <= LATENESS_WINDOW_S / 1e-3 + 1
+
+
+def test_live_runs_the_damping_controller_on_the_stream(tmp_path):
+    """``grabtwin live --damping FILE``: the controller runs on the streamed
+    samples, as on the machine, and each result's ``valve_slew_command`` is
+    the command the same controller gives offline, fed the recording's
+    samples in order, at the result's sample."""
+    from grabtwin.assist.damping import DampingController
+
+    gains = Path(__file__).parent / "fixtures" / "damping-sample.toml"
+    sub = Subscriber()
+    proc, port = start_live(tmp_path / "rec", "--damping", str(gains), publish=sub.address)
+    try:
+        streamed = subprocess.run([*CLI, "stream", str(LOG), "--to", f"127.0.0.1:{port}", "--speed", "10"],
+                                  capture_output=True, text=True, timeout=60)
+        assert streamed.returncode == 0, streamed.stderr
+        recorded = read_log(LOG)
+        sub.wait_for_accepted(recorded.n_samples)
+        stop_live(proc)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        sub.close()
+    ok = [r for _, r in sub.results if r["status"] == "ok"]
+    assert ok and all(isinstance(r["valve_slew_command"], float) for r in ok)
+    controller = DampingController.from_file(gains)
+    names = [n for n in recorded.columns if n != "time" and not n.startswith("grab_")]
+    offline = np.array([controller.step(t, {n: float(recorded[n][k]) for n in names})["valve_slew"]
+                        for k, t in enumerate(recorded.time.tolist())])
+    rows = np.searchsorted(recorded.time, [r["time"] for r in ok], side="right") - 1
+    # Measured: equal to the last digit the stream carries.
+    np.testing.assert_allclose([r["valve_slew_command"] for r in ok], offline[rows], atol=1e-9, rtol=0)
+    # It does act: during the slew the command is not the operator's.
+    assert np.max(np.abs(offline - recorded["valve_slew"])) > 0.02

@@ -70,6 +70,10 @@ def register(sub) -> None:
     p.add_argument("--cpu", type=_cpu, default=None, metavar="N",
                    help="pin the thread that steps the twin, and those it starts, to core N (the threads "
                         "already there stay free)")
+    p.add_argument("--damping", type=Path, default=None, metavar="FILE",
+                   help="a damping file (grabtwin tune's DIR/damping.toml): run the swing damping controller on "
+                        "the streamed samples and publish its slew valve command as valve_slew_command "
+                        "(the samples need the operator's valve_slew)")
     add_replay_arguments(p)
     p.set_defaults(func=cmd_live)
 
@@ -82,7 +86,7 @@ def cmd_live(args) -> int:
     ds = _load_datasheet(args.datasheet)
     options = LiveOptions(
         listen=args.listen, out_dir=args.out, publish=args.publish, publish_rate_hz=args.publish_rate,
-        stale_after_s=args.stale_after, duration_s=args.duration, twin=replay_options(args),
+        stale_after_s=args.stale_after, duration_s=args.duration, twin=replay_options(args), damping=args.damping,
     )
     # In this thread (run_live's loop runs in it: it steps the twin), before
     # the runtime starts, so the threads it starts are pinned with it and

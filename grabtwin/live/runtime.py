@@ -69,6 +69,10 @@ class LiveOptions:
     stale_after_s: float = 0.5
     duration_s: float | None = None
     twin: ReplayOptions = field(default_factory=ReplayOptions)
+    # A damping file (grabtwin tune's DIR/damping.toml): the swing damping
+    # controller runs on the streamed samples, as it would on the machine, and
+    # its slew valve command is published as valve_slew_command.
+    damping: Path | None = None
 
 
 class _Clock:
@@ -253,7 +257,7 @@ class _LiveTwin:
     module's docstring for why not beside the stepping)."""
 
     def __init__(self, ds: Datasheet, options: ReplayOptions, first: Sample, recorder: Recorder,
-                 between=lambda: None):
+                 between=lambda: None, damping=None):
         """``between()`` is called between the parts of the build: the loop
         does not take datagrams meanwhile, and the kernel's buffer holds only
         a few thousand (the receiver's queue holds many more)."""
@@ -287,6 +291,10 @@ class _LiveTwin:
             between()
             self.estimator = SwingEstimator(ds, locked)
             self.estimate: SwingEstimate | None = None
+            # The damping controller reads the machine's samples, not the
+            # twin's: it is what would run on the machine, beside the twin.
+            self.damping = damping
+            self.command: float | None = None
         except BaseException:
             self.twin.close()
             raise
@@ -302,6 +310,12 @@ class _LiveTwin:
             self.reference.push(sample.time, v["slew_angle"], v["luff_angle"], v["cable_length"])
         frames = self.core.advance((sample.time,))
         self.estimate = self.estimator.step(sample.time, sample.values)
+        if self.damping is not None:
+            operator = sample.values.get("valve_slew", math.nan)
+            # Without the operator's command (an optional column) there is
+            # nothing to add the damping to: no command, the controller not stepped.
+            self.command = (self.damping.step(sample.time, sample.values)["valve_slew"]
+                            if math.isfinite(operator) else None)
         return frames
 
     def close(self) -> None:
@@ -378,6 +392,11 @@ def run_live(ds: Datasheet, options: LiveOptions, *, stop: threading.Event | Non
     overruns: they measure the build, once, not the twin keeping up."""
     stop = stop or threading.Event()
     _prepare(options.twin)
+    damping = None
+    if options.damping is not None:  # a bad file fails here, before anything listens
+        from grabtwin.assist.damping import DampingController
+
+        damping = DampingController.from_file(options.damping)
     clock = _Clock()
     recorder = Recorder(options.out_dir)  # first: it refuses a directory that holds a recording
     try:
@@ -420,7 +439,8 @@ def run_live(ds: Datasheet, options: LiveOptions, *, stop: threading.Event | Non
                 if sample is not None:
                     if live is None:
                         build_start = clock.now()
-                        live = _LiveTwin(ds, options.twin, sample, recorder, between=receiver.take_waiting)
+                        live = _LiveTwin(ds, options.twin, sample, recorder, between=receiver.take_waiting,
+                                         damping=damping)
                     # After the build: the real-time factor is the stepping's, not the start-up's.
                     t_start = clock.now()
                     live.advance(sample)  # its observer records the simulated rows
@@ -500,6 +520,8 @@ def _result(seq: int, status: str, live: _LiveTwin | None, row: dict[str, float]
     estimate = None if live is None else live.estimate
     result["est_swing_tangential"] = None if estimate is None else estimate.swing_tangential
     result["est_swing_radial"] = None if estimate is None else estimate.swing_radial
+    if live is not None and live.damping is not None:
+        result["valve_slew_command"] = live.command
     result["lateness_p99"] = p99
     result.update(gate.counts())
     # For a view (grabtwin view): the slew pressure difference p_slew_a - p_slew_b,
