@@ -24,18 +24,23 @@ a real pole a = r_a w, which brings D back to zero:
         = (s + a)(s^2 + 2 zeta W s + W^2).
 
 y' = v + gamma u holds u itself, so u = -(k1 y + k2 v + k3 D) / (1 + gamma k2).
-The tip velocity u becomes a slew rate u / r (r the tip's radius) and a valve
-command through the valve's flow gain at the present line pressures (the
-orifice law of the slew FMU's valve, both metering edges in series): the
-same command moves a loaded motor less than an idle one, and D is
-integrated with the gain that held, so that it measures what the
-controller's own valve actually did.
+The tip velocity u becomes a slew rate u / r (r the tip's radius) and a
+valve command at the valve's no-load flow gain. D is the integral of what
+the controller's own command did, at the flow gain of the line pressures
+measured then (the orifice law of the slew FMU's valve, both metering edges
+in series: the same command moves a loaded motor less than an idle one),
+corrected at CORRECTION_FRACTION of the swing frequency towards the measured
+slew less the operator's part of it (the operator's command through the
+same law), so that the valve model's error does not stay in the slew's end.
+Closing D on the measured slew directly let the drive's own dynamics into
+the loop: the valve saturated at 5 m.
 
 The gains are scheduled over the cable length (DampingGains at a few
 lengths, interpolated, held beyond the ends): the frequency w itself comes
 from the soft sensor, which follows the cable length through its frequency
-map. ``grabtwin tune`` is meant to find the gains in the full twin; what the
-controller achieves there is measured by grabtwin.assist.closed_loop.
+map. ``grabtwin tune`` (grabtwin.assist.tune) finds the gains in the full
+twin; what the controller achieves there is measured by
+grabtwin.assist.closed_loop and stated in BENCHMARKS.md.
 """
 
 from __future__ import annotations
