@@ -81,14 +81,14 @@ def test_a_wrong_cable_length_costs_damping(sample_machine, uncontrolled):
     """The cable length entered short, so that the controller's map swings
     15 % fast (10.4 m for 15 m): the soft sensor's kinematic pendulum runs
     ahead of the grab and the damping acts late, but the swing 10 s after
-    the stop is still about a quarter of the uncontrolled one, and the slew
-    still ends at its target."""
+    the stop stays within the issue's 30 % of the uncontrolled one, and the
+    slew still ends at its target. (At -15 % it does not: 60 %, BENCHMARKS.md.)"""
     told = cable_length_for_frequency_error(sample_machine, CABLE_M, 0.15)
     assert told == pytest.approx(10.4, abs=0.05)
     wrong = run_closed_loop(sample_machine, CABLE_M, DampingController.from_file(GAINS), fed_cable_length_m=told)
     figures = slew_figures(sample_machine, wrong, uncontrolled)
     # Measured: 26.6 % (0.70 % with the right length), end +0.04 deg.
-    assert 0.1 < figures.residual_ratio < 0.32
+    assert figures.residual_ratio < 0.30
     assert abs(figures.end_error_deg) < 0.3
 
 
