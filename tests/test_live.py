@@ -20,7 +20,7 @@ import pytest
 from conftest import SAMPLE_DIR, sample
 from grabtwin.io.datasheet import load_datasheet
 from grabtwin.io.machine_log import read_log, write_log
-from grabtwin.live.recorder import read_recording, read_timing
+from grabtwin.live.recorder import read_recording
 from grabtwin.live.stream import hostile_datagrams, play_datagrams
 
 DATASHEET = SAMPLE_DIR / "sample-01-slew90-L05.toml"
