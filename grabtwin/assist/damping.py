@@ -149,6 +149,8 @@ class DampingController:
         self.datasheet = datasheet
         self.settings = settings
         self._estimator = SwingEstimator(datasheet, frequency_map, estimator_settings)
+        # The command that gives a tip velocity is set at no load: a constant of the machine.
+        self._idle_gain = valve_flow_gain_rad_s(datasheet, 0.0, 0.0, 1.0)
         self.reset()
 
     @classmethod
@@ -203,8 +205,7 @@ class DampingController:
         p_a, p_b = sample.get("p_slew_a", math.nan), sample.get("p_slew_b", math.nan)
         # The command that gives u at no load; the gains under load are what
         # the slews made are integrated with.
-        idle = valve_flow_gain_rad_s(self.datasheet, 0.0, 0.0, 1.0)
-        valve = min(max(operator + u / (radius * idle), -limit), limit)
+        valve = min(max(operator + u / (radius * self._idle_gain), -limit), limit)
         added = valve - operator
         self._last = (time_s, valve_flow_gain_rad_s(self.datasheet, p_a, p_b, operator) * operator,
                       valve_flow_gain_rad_s(self.datasheet, p_a, p_b, valve) * added)
