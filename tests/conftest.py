@@ -31,6 +31,26 @@ FIXTURES = Path(__file__).resolve().parent / "fixtures"
 SUPPLIER_SLEW_SCRIPT = Path(__file__).resolve().parents[1] / "examples" / "supplier_slew_drive.py"
 
 
+def ready_line(proc, timeout_s: float = 120.0) -> str:
+    """The first line a child prints on stdout (its "ready" contract), or,
+    when none comes within timeout_s, the child killed and an AssertionError
+    with what it wrote on stderr: a child stuck before it is ready must fail
+    its test, not hold the suite."""
+    import threading
+
+    line: list[str] = []
+    reader = threading.Thread(target=lambda: line.append(proc.stdout.readline()), daemon=True)
+    reader.start()
+    reader.join(timeout_s)
+    if reader.is_alive():
+        proc.kill()
+        proc.wait()
+        err = proc.stderr.read() if proc.stderr is not None else ""
+        command = " ".join(map(str, proc.args))[:160]
+        raise AssertionError(f"{command} printed no ready line within {timeout_s:.0f} s; stderr: {err!r}")
+    return line[0]
+
+
 def package_fmu(tool: str, script: Path, dest: Path) -> Path:
     """A slave script packaged as an FMU by pythonfmu / pythonfmu3, in a
     subprocess so the builder's sys.path and imports stay out of this process."""

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import SAMPLE_DIR, sample
+from conftest import SAMPLE_DIR, ready_line, sample
 from grabtwin.io.datasheet import load_datasheet
 from grabtwin.io.machine_log import read_log, write_log
 from grabtwin.live.recorder import read_recording
@@ -72,7 +72,7 @@ def start_live(out: Path, *extra: str, backend: str = "pybullet", publish: str |
     if publish:
         args += ["--publish", publish]
     proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    line = proc.stdout.readline()  # the contract: one line, flushed, when ready
+    line = ready_line(proc)  # the contract: one line, flushed, when ready
     assert line.startswith("listening on udp://127.0.0.1:"), (line, proc.stderr.read() if proc.poll() else "")
     return proc, int(line.strip().rsplit(":", 1)[1])
 
@@ -302,22 +302,28 @@ def test_startup_is_reported_apart_from_the_running_twin(tmp_path):
     np.testing.assert_array_equal(timing["seq"], np.arange(n))
     arrival, done, late = timing["arrival_s"], timing["done_s"], timing["lateness_s"]
     k = s["startup_samples"]
-    assert done[k - 1] - done[0] < CATCH_UP_MAX_S, "it did not catch up at 400 samples a second (a loaded machine?)"
     # All that were taken while the first was being built (the loop takes
     # what waits between the build's parts) are start-up ones...
     waited = int(np.sum(arrival < done[0]))
-    assert 10 < waited <= k < n // 2, (waited, k)
-    # ...up to the first the twin was done with before the next arrived (it
-    # was not there yet when the twin looked, right after the step).
-    assert arrival[k] > done[k - 1]
+    assert 10 < waited <= k < n, (waited, k)
     # Its wall time is from the build's start (after the first arrived,
     # before it was done) to the last one done.
     assert done[k - 1] - done[0] < s["startup_s"] <= done[k - 1] - arrival[0]
     assert s["startup_lateness_max_s"] == late[:k].max()
+    rest = late[k:]
+    if done[k - 1] - done[0] < CATCH_UP_MAX_S:
+        # ...up to the first the twin was done with before the next arrived
+        # (it was not there yet when the twin looked, right after the step).
+        assert k < n // 2 and arrival[k] > done[k - 1], (k, arrival[k], done[k - 1])
+        assert s["lateness_max_s"] == rest.max() < s["startup_lateness_max_s"]
+    else:
+        # ...or, on a machine too loaded to step 400 samples a second, up to
+        # the one that crossed the cap: the twin still behind is not starting
+        # but falling behind, and the running figures must show it.
+        assert done[k - 2] - done[0] < CATCH_UP_MAX_S <= done[k - 1] - done[0]
+        assert s["lateness_max_s"] == rest.max()
     # The running figures are the rest's, exactly (the percentiles to their
     # bin: 1.16 % wide, its geometric middle within 0.6 % of any in it).
-    rest = late[k:]
-    assert s["lateness_max_s"] == rest.max() < s["startup_lateness_max_s"]
     for q in (50, 99):
         exact = np.sort(rest)[math.ceil(q / 100.0 * len(rest)) - 1]  # the order statistic the histogram bins
         assert s[f"lateness_p{q}_s"] == pytest.approx(exact, rel=0.006)

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import SAMPLE_DIR
+from conftest import SAMPLE_DIR, ready_line
 from grabtwin.cli import main
 from grabtwin.io.machine_log import read_log
 from grabtwin.live import priority
@@ -83,7 +83,7 @@ def test_realtime_takes_effect_in_the_live_process(tmp_path):
     proc = subprocess.Popen([*CLI, *_live_args(tmp_path, "--realtime", "37", "--cpu", str(cpu))],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        line = proc.stdout.readline()
+        line = ready_line(proc)
         assert line.startswith("listening on udp://127.0.0.1:"), (line, proc.stderr.read() if proc.poll() else "")
         port = int(line.strip().rsplit(":", 1)[1])
         pid = proc.pid

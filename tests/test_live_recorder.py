@@ -20,6 +20,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
+from conftest import ready_line
 from grabtwin.io.machine_log import LogDropoutWarning, LogError, read_log
 from grabtwin.live.protocol import Sample
 from grabtwin.live.recorder import (
@@ -155,7 +156,7 @@ def test_a_killed_recorder_leaves_every_row_older_than_a_second(tmp_path):
     child = subprocess.Popen([sys.executable, "-c", KILL_CHILD, str(out)], cwd=ROOT,
                              stdout=subprocess.PIPE, text=True)
     try:
-        assert child.stdout.readline().strip() == "started"
+        assert ready_line(child).strip() == "started"
         time.sleep(2.7)
         killed_at = time.monotonic()  # CLOCK_MONOTONIC: the child's clock too
         child.send_signal(signal.SIGKILL)

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import SAMPLE_DIR
+from conftest import SAMPLE_DIR, ready_line
 
 DATASHEET = SAMPLE_DIR / "sample-01-slew90-L05.toml"
 LOG = SAMPLE_DIR / "sample-01-slew90-L05.csv"
@@ -43,7 +43,7 @@ def _free_udp_port() -> int:
 def start_view(source: str, *extra: str) -> tuple[subprocess.Popen, str]:
     proc = subprocess.Popen([*CLI, "view", source, "--datasheet", str(DATASHEET), "--port", "0", *extra],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    line = proc.stdout.readline()  # the contract: one line, flushed, when the page is up
+    line = ready_line(proc)  # the contract: one line, flushed, when the page is up
     assert line.startswith("serving http://127.0.0.1:"), (line, proc.stderr.read() if proc.poll() is not None else "")
     return proc, line.split()[1]
 
@@ -191,10 +191,10 @@ def live_session(browser, tmp_path_factory):
         live = subprocess.Popen([*CLI, "live", str(DATASHEET), "--listen", "127.0.0.1:0", "--out", str(out),
                                  "--publish", f"127.0.0.1:{udp}", "--publish-rate", "20"],
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        line = view.stdout.readline()
+        line = ready_line(view)
         assert line.startswith("serving http://127.0.0.1:"), (line, view.stderr.read() if view.poll() is not None else "")
         url = line.split()[1]
-        line = live.stdout.readline()
+        line = ready_line(live)
         assert line.startswith("listening on udp://"), (line, live.stderr.read() if live.poll() is not None else "")
         port = int(line.strip().rsplit(":", 1)[1])
         page = open_page(browser, url)
@@ -211,8 +211,10 @@ def live_session(browser, tmp_path_factory):
         seen["scene_b"], seen["swing_plot_b"] = crops(page, canvas, swing)
         seen["second"] = readout(page)
         mark("second")
-        for button in page.locator(".mantine-Notification-closeButton").all():
-            button.click(timeout=2000)  # "software WebGL" (SwiftShader): true, and not for the README
+        # The "software WebGL" (SwiftShader) notice: true, and not for the README.
+        # Closed in the page itself: a playwright click waits for navigations
+        # that the click may schedule, and timed out on a loaded machine.
+        page.evaluate("document.querySelectorAll('.mantine-Notification-closeButton').forEach(b => b.click())")
         time.sleep(0.5)
         SCREENSHOT.parent.mkdir(parents=True, exist_ok=True)
         page.screenshot(path=str(SCREENSHOT))
