@@ -63,7 +63,8 @@ REFINE_STARTS = 2
 MAX_FACTORIAL_RUNS = 1024
 # Part of the run store key: bump when the objective's meaning changes (signals,
 # weighting, combination over logs) so that an old store is not resumed.
-OBJECTIVE_VERSION = 1
+OBJECTIVE_VERSION = 2  # 2: the components carry amplitudes, damping and the swing figures
+DEFAULT_OBJECTIVE = "fid"
 
 DESIGNS = {"lhs": "lhs", "factorial": "full"}
 OptionStyle = Literal["python", "cli"]
@@ -96,12 +97,14 @@ class CalibrationPlan:
     executor: str  # "2 workers", "dask scheduler tcp://..."
     resumed_runs: int  # found in the store, not run again
     refiner: str = "scipy"  # grabtwin.calibrate.refine.REFINERS
+    objective: str = DEFAULT_OBJECTIVE  # "fid", "fid+gain", ...: what the runs' value (and the bar's "best") is
 
     def describe(self) -> str:
         """One line, as ``grabtwin calibrate`` prints it."""
         return (f"calibrating {len(self.factors)} factor(s) against {len(self.logs)} log(s) "
                 f"({', '.join(self.logs)}): {self.backend}, hydraulics {self.hydraulics}, "
-                f"{self.design} {self.design_runs} runs + refinement {self.refine_budget} ({self.refiner}), {self.executor}"
+                f"{self.design} {self.design_runs} runs + refinement {self.refine_budget} ({self.refiner}), "
+                f"objective {self.objective}, {self.executor}"
                 + (f"; resuming {self.resumed_runs} stored run(s)" if self.resumed_runs else ""))
 
 
@@ -220,6 +223,7 @@ def _store_key(datasheet, log_paths, factors, design, runs, seed, options, objec
         "objective_version": OBJECTIVE_VERSION,
         "signals": list(objective.signals),
         "swing_band_hz": None if objective.swing_band_hz is None else list(objective.swing_band_hz),
+        "terms": list(objective.terms),
         "timestep_s": options.timestep_s,
         "tracking_bandwidth_hz": options.tracking_bandwidth_hz,
         "model": dataclasses.asdict(options.model),
@@ -229,6 +233,19 @@ def _store_key(datasheet, log_paths, factors, design, runs, seed, options, objec
         datasheet_values=flat_values(datasheet), log_files=log_paths, factors=factors, design=DESIGNS[design],
         runs=runs, seed=seed, backend=options.backend, hydraulics_mode=options.hydraulics, extra=extra,
     )
+
+
+def objective_terms(objective: str, name: str = "objective") -> tuple[str, ...]:
+    """``"fid+gain+decay"`` -> ("fid", "gain", "decay"): the terms the calibration maximises the mean of.
+    FID is always among them: it stays the design's metric, the others are added to it."""
+    from grabtwin.calibrate.objective import OBJECTIVE_TERMS
+
+    terms = tuple(objective.split("+")) if isinstance(objective, str) else ()
+    if not terms or terms[0] != "fid" or any(t not in OBJECTIVE_TERMS for t in terms) or len(set(terms)) != len(terms):
+        raise CalibrateInputError(
+            f"{name} must be fid, optionally with +gain and/or +decay (fid+gain, fid+decay, fid+gain+decay), "
+            f"got {objective!r}")
+    return terms
 
 
 def _refine_settings(refiner: str | None, style: OptionStyle):
@@ -288,7 +305,9 @@ class _PhaseClock:
     """Counts and last times of the recorded evaluations by phase (for result.json's timing),
     then hands each one to the caller's progress callback and/or a tqdm bar."""
 
-    def __init__(self, total: int, done: int, bar: bool, callback: Callable[[Progress], None] | None) -> None:
+    def __init__(self, total: int, done: int, bar: bool, callback: Callable[[Progress], None] | None,
+                 value_name: str = "FID") -> None:
+        self.value_name = value_name
         self.count: dict[str, int] = {}
         self.last: dict[str, float] = {}
         self.callback = callback
@@ -307,7 +326,7 @@ class _PhaseClock:
         if self.bar is not None:
             self.bar.update(1)
             if p.best_fid is not None:
-                self.bar.set_postfix_str(f"{p.phase}, best FID {p.best_fid:.4f}", refresh=False)
+                self.bar.set_postfix_str(f"{p.phase}, best {self.value_name} {p.best_fid:.4f}", refresh=False)
         if self.callback is not None:
             self.callback(p)
 
@@ -354,6 +373,7 @@ def calibrate(
     levels: int | None = None,
     refine: int | None = None,
     refiner: str | None = None,
+    objective: str = DEFAULT_OBJECTIVE,
     workers: int | None = None,
     scheduler: str | None = None,
     factors: str | Path | None = None,
@@ -375,7 +395,12 @@ def calibrate(
     (0: none; default 10 per factor). ``refiner``: the refinement's
     Nelder-Mead, "scipy" or "optimistix" (default
     grabtwin.calibrate.refine.DEFAULT_REFINER; a resumed refinement must keep
-    the refiner that made its runs). ``workers``: local processes (default
+    the refiner that made its runs). ``objective``: what the design and the
+    refinement maximise: "fid" (the source design's FID), or the mean of FID
+    and the swing's gain and/or decay fidelity, "fid+gain", "fid+decay",
+    "fid+gain+decay" (grabtwin.calibrate.swing_fidelity; "gain" needs the
+    logs' grab sensors). result.json reports all three whichever is chosen.
+    ``workers``: local processes (default
     one per available core; 1 runs in this process) or ``scheduler``: a
     dask.distributed address. ``factors``: a factor file (default: the
     packaged bands). ``progress``: True shows a bar on stderr; a callable gets
@@ -389,7 +414,7 @@ def calibrate(
     every evaluation failed; CalibrationInterrupted on Ctrl-C during the runs.
     """
     from grabtwin.calibrate.calibration import run_calibration
-    from grabtwin.calibrate.objective import ReplayObjective
+    from grabtwin.calibrate.objective import ReplayObjective, TermUnavailable
     from grabtwin.calibrate.report import write_outputs
     from grabtwin.calibrate.store import RunStore, StoreError
     from grabtwin.io.datasheet import Datasheet, flat_values, load_datasheet
@@ -404,6 +429,7 @@ def calibrate(
     _check_count(n("levels"), levels, 2)
     _check_count(n("refine"), refine, 0)
     refine_settings = _refine_settings(refiner, style)
+    terms = objective_terms(objective, n("objective"))
     _check_count(n("workers"), workers, 1)
     _check_count(n("seed"), seed, 0)
     fresh_hint = f"Rerun with {n('fresh')}" if style == "cli" else "Call again with fresh=True"
@@ -421,8 +447,11 @@ def calibrate(
         if digest in seen:
             raise CalibrateInputError(f"{p}: the same recording as {seen[digest]} (given twice)")
         seen[digest] = p
-    objective = ReplayObjective(ds, tuple(str(p) for p in log_paths), options)
-    recorded = objective.recorded()  # reads and analyses the logs here: bad logs fail now, not in every run
+    replay_objective = ReplayObjective(ds, tuple(str(p) for p in log_paths), options, terms=terms)
+    try:
+        recorded = replay_objective.recorded()  # reads and analyses the logs here: bad logs fail now, not in every run
+    except TermUnavailable as exc:
+        raise CalibrateInputError(f"{exc} (choose {n('objective')} without it)") from None
 
     factors_path = None if factors is None else Path(factors)
     chosen, dropped = resolve_factors(ds, factors_path, hydraulics, levels, style=style, fmus=options.fmus)
@@ -431,7 +460,7 @@ def calibrate(
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise CalibrateInputError(f"{n('out')} {out}: exists and is not a directory")
-    key = _store_key(ds, log_paths, chosen, design, n_runs, seed, options, objective)
+    key = _store_key(ds, log_paths, chosen, design, n_runs, seed, options, replay_objective)
     executor, executor_label = _executor(workers, scheduler, style)
     out.mkdir(parents=True, exist_ok=True)
     store_path = out / "runs.sqlite"
@@ -448,17 +477,19 @@ def calibrate(
         factors=tuple(chosen), dropped_factors=tuple(dropped), logs=tuple(r.name for r in recorded),
         backend=options.backend, hydraulics=options.hydraulics, design=design, design_runs=n_design - 1,
         refine_budget=budget, executor=executor_label, resumed_runs=resumed, refiner=refine_settings.refiner,
+        objective="+".join(terms),
     )
     if on_start is not None:
         on_start(plan)
     sim_s_per_run = sum(float(r.log.time[-1] - r.log.time[0]) for r in recorded)
     clock = _PhaseClock(n_design + budget, min(resumed, n_design + budget), progress is True,
-                        progress if callable(progress) else None)
+                        progress if callable(progress) else None,
+                        "FID" if terms == ("fid",) else "+".join(terms))
     t0 = time.perf_counter()
     try:
         with store, executor:
             outcome = run_calibration(
-                objective, chosen, flat_values(ds), store=store, design=DESIGNS[design],
+                replay_objective, chosen, flat_values(ds), store=store, design=DESIGNS[design],
                 runs=n_runs, seed=seed, executor=executor, refine_evaluations=budget,
                 refine_starts=REFINE_STARTS, refine_settings=refine_settings, progress=clock,
             )
@@ -473,12 +504,12 @@ def calibrate(
     wall = time.perf_counter() - t0
 
     result = write_outputs(
-        out=out, datasheet=ds, objective=objective, recorded=recorded, factors=chosen,
+        out=out, datasheet=ds, objective=replay_objective, recorded=recorded, factors=chosen,
         outcome=outcome, records=records, settings={
             "datasheet": ds.source if isinstance(datasheet, Datasheet) else str(datasheet), "logs": [str(p) for p in log_paths], "backend": options.backend,
             "hydraulics": options.hydraulics, "design": design, "design_runs": n_design - 1,
             "seed": seed, "refine_budget": budget,
-            "refiner": refine_settings.refiner, "executor": executor_label,
+            "refiner": refine_settings.refiner, "objective": "+".join(terms), "executor": executor_label,
             "factors_file": None if factors is None else str(factors),
             "dropped_factors": [f.key for f in dropped],
         },
@@ -488,6 +519,6 @@ def calibrate(
     return CalibrationResult(
         out_dir=out, datasheet_path=calibrated_path, datasheet=load_datasheet(calibrated_path),
         parameters=dict(outcome.best_parameters), initial_parameters=dict(outcome.initial_parameters),
-        fid=float(outcome.best_fid), fid_initial=outcome.initial_fid, result=result,
+        fid=float(result["fid"]), fid_initial=result["fid_initial"], result=result,
         factors=tuple(chosen), dropped_factors=tuple(dropped),
     )

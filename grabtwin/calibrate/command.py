@@ -3,7 +3,7 @@
     grabtwin calibrate DATASHEET LOG [LOG ...] --out DIR [--backend pybullet|mujoco]
         [--hydraulics none|slew|full] [--design lhs|factorial] [--runs N] [--levels L]
         [--workers N] [--scheduler ADDRESS] [--factors FILE.toml] [--refine N]
-        [--refiner scipy|optimistix] [--seed S] [--fresh]
+        [--refiner scipy|optimistix] [--objective fid[+gain][+decay]] [--seed S] [--fresh]
 
 What it does, what it writes and how the default sizes were chosen: see
 grabtwin.calibrate.api. This module parses the arguments, calls
@@ -84,6 +84,10 @@ def register(subparsers) -> None:
     p.add_argument("--refiner", default=None, metavar="scipy|optimistix",
                    help="the refinement's Nelder-Mead: scipy's (default) or optimistix's (JAX); "
                         "BENCHMARKS.md compares them")
+    p.add_argument("--objective", default="fid", metavar="fid[+gain][+decay]",
+                   help="what the design and refinement maximise: the FID (default), or its mean with the "
+                        "swing's pressure-gain fidelity (needs the logs' grab sensors) and/or decay fidelity; "
+                        "result.json and the table report all three")
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="local worker processes (default: one per available core; 1 runs in this process)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
@@ -115,7 +119,7 @@ def cmd_calibrate(args) -> int:
             args.datasheet, args.logs, args.out, backend=args.backend, hydraulics=args.hydraulics,
             slew_mapping=args.slew_mapping, luff_mapping=args.luff_mapping, segments=args.segments,
             design=args.design, runs=args.runs, levels=args.levels, refine=args.refine, refiner=args.refiner,
-            workers=args.workers,
+            objective=args.objective, workers=args.workers,
             scheduler=args.scheduler, factors=args.factors, seed=args.seed, fresh=args.fresh,
             progress=True, on_start=_print_plan, option_style="cli",
         )

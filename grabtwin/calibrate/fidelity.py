@@ -78,6 +78,12 @@ class ComponentMatch:
     f_sim_hz: float | None  # None: no simulated partner
     weight: float  # normalised: all matches' weights sum to 1
     df: float  # min(1, relative frequency error); 1 when unmatched
+    # The pair's amplitudes (signal's unit, at the record's start) and damping
+    # ratios: not part of FID, reported beside it (grabtwin.calibrate.swing_fidelity).
+    a_real: float | None = None
+    a_sim: float | None = None
+    zeta_real: float | None = None
+    zeta_sim: float | None = None
 
 
 @dataclass(frozen=True)
@@ -200,18 +206,20 @@ def _match_signal(
     matches = []
     for i, fr in enumerate(f_real):
         j = partner.get(i)
+        seen = {"a_real": float(real[i].amplitude), "zeta_real": _zeta(real[i])}
         if j is None:
-            matches.append(
-                ComponentMatch(signal=signal, f_real_hz=float(fr), f_sim_hz=None, weight=float(w[i]), df=1.0)
-            )
+            matches.append(ComponentMatch(signal=signal, f_real_hz=float(fr), f_sim_hz=None, weight=float(w[i]),
+                                          df=1.0, **seen))
         else:
             d = float(min(1.0, abs(f_sim[j] - fr) / fr))
-            matches.append(
-                ComponentMatch(
-                    signal=signal, f_real_hz=float(fr), f_sim_hz=float(f_sim[j]), weight=float(w[i]), df=d
-                )
-            )
+            matches.append(ComponentMatch(signal=signal, f_real_hz=float(fr), f_sim_hz=float(f_sim[j]),
+                                          weight=float(w[i]), df=d, a_sim=float(sim[j].amplitude),
+                                          zeta_sim=_zeta(sim[j]), **seen))
     return matches
+
+
+def _zeta(c: Component) -> float | None:
+    return None if c.damping_ratio is None else float(c.damping_ratio)
 
 
 def fidelity(

@@ -17,6 +17,14 @@ weights scaled by 1/n. A product or a power-weighted pool would let one long,
 strong log drown a short one at another cable length, which is the log that
 pins the pendulum length down.
 
+Beside the FID each log gets its swing figures, recorded against simulated
+(grabtwin.calibrate.swing_fidelity: per direction the pressure per metre of
+grab swing and the damping ratio, with a gain and a decay fidelity). The
+value the calibration maximises is the mean over logs of the mean of the
+chosen ``terms``: ``("fid",)`` by default, the source design's objective;
+``"gain"`` and ``"decay"`` add those fidelities, for a twin that is to be
+right in amplitude and decay as well. The document always carries all three.
+
 The objective is a frozen dataclass of paths and settings, so it pickles to
 worker processes cheaply. Each worker loads the logs and computes the
 recorded components once (they do not depend on the candidate) and keeps
@@ -37,13 +45,16 @@ from typing import Any
 
 from grabtwin.calibrate.factors import Factor
 from grabtwin.calibrate.fidelity import FidelityResult, fidelity
+from grabtwin.calibrate.swing_fidelity import SwingComparison, compare_swing
 from grabtwin.io.datasheet import Datasheet, with_values
 from grabtwin.spectra import DEFAULT_SIGNALS, Component
 
 __all__ = [
+    "OBJECTIVE_TERMS",
     "ObjectiveError",
     "RecordedLog",
     "ReplayObjective",
+    "TermUnavailable",
     "factors_unused_by",
     "fmu_datasheet_keys",
     "keys_unused_by",
@@ -52,6 +63,18 @@ __all__ = [
 
 class ObjectiveError(RuntimeError):
     """One evaluation of the objective failed (message names the log and the cause)."""
+
+
+class TermUnavailable(ValueError):
+    """A recorded log lacks what a chosen objective term needs (the message names the log and the term)."""
+
+
+# What each term needs of a recorded log, said when a log lacks it.
+OBJECTIVE_TERMS: dict[str, str] = {
+    "fid": "oscillation components",
+    "gain": "grab_x and grab_y (the commissioning sensors), for the pressure per metre of grab swing",
+    "decay": "a swing component with a damping estimate",
+}
 
 
 # Which datasheet keys each FMU reads is its mapping file's business (the
@@ -155,9 +178,24 @@ def _components_json(result: FidelityResult) -> list[dict[str, Any]]:
             "f_sim_hz": m.f_sim_hz,
             "weight": m.weight,
             "df": m.df,
+            "a_real": m.a_real,
+            "a_sim": m.a_sim,
+            "zeta_real": m.zeta_real,
+            "zeta_sim": m.zeta_sim,
         }
         for m in result.matches
     ]
+
+
+def _has_term(recorded_components: Mapping[str, Sequence[Component]], term: str) -> bool:
+    from grabtwin.calibrate.swing_fidelity import swing_figures
+
+    figures = swing_figures(recorded_components).values()
+    if term == "gain":
+        return any(f.pressure_per_m is not None for f in figures)
+    if term == "decay":
+        return any(f.zeta is not None for f in figures)
+    return True
 
 
 @dataclass(frozen=True)
@@ -170,9 +208,14 @@ class ReplayObjective:
     ``signals``: the signals whose components are compared.
     ``swing_band_hz``: shapes the FID's default weights (see fidelity); None: power weights.
 
-    Returns the mean FID over the logs and, as components, a JSON-able
-    ``{"logs": [{"log", "fid", "segment_s", "matches": [{signal, f_real_hz,
-    f_sim_hz, weight, df}, ...]}, ...]}``; each log's weights sum to 1.
+    ``terms``: what the returned value averages (module docstring).
+
+    Returns the mean over the logs of the chosen terms' mean (the mean FID
+    with the default terms) and, as components, a JSON-able
+    ``{"terms": [...], "logs": [{"log", "fid", "gain_fidelity",
+    "decay_fidelity", "score", "segment_s", "matches": [{signal, f_real_hz,
+    f_sim_hz, weight, df, a_real, a_sim, zeta_real, zeta_sim}, ...],
+    "swing": {direction: {...}}}, ...]}``; each log's weights sum to 1.
     """
 
     datasheet: Datasheet
@@ -180,6 +223,7 @@ class ReplayObjective:
     options: Any  # grabtwin.twin.replay.ReplayOptions
     signals: tuple[str, ...] = DEFAULT_SIGNALS
     swing_band_hz: tuple[float, float] | None = None
+    terms: tuple[str, ...] = ("fid",)
     # Worker-local cache of the recorded logs and their components; not part
     # of the objective's identity and never pickled (each worker builds its own).
     _recorded: dict = field(default_factory=dict, init=False, repr=False, compare=False)
@@ -191,6 +235,11 @@ class ReplayObjective:
             raise TypeError(f"log_paths must be a sequence of paths, got the single path {self.log_paths!r}")
         object.__setattr__(self, "log_paths", tuple(str(p) for p in self.log_paths))
         object.__setattr__(self, "signals", tuple(self.signals))
+        terms = tuple(self.terms)
+        unknown = [t for t in terms if t not in OBJECTIVE_TERMS]
+        if not terms or unknown or len(set(terms)) != len(terms):
+            raise ValueError(f"terms must be distinct names among {', '.join(OBJECTIVE_TERMS)}, got {self.terms!r}")
+        object.__setattr__(self, "terms", terms)
 
     def __getstate__(self) -> dict[str, Any]:
         state = {k: v for k, v in self.__dict__.items() if k != "_recorded"}
@@ -223,6 +272,10 @@ class ReplayObjective:
                         f"{path}: the recorded log has no oscillation components in its free segment "
                         f"{segment[0]:.1f}-{segment[1]:.1f} s; there is nothing to calibrate against"
                     )
+                for term in self.terms:
+                    if not _has_term(comps, term):
+                        raise TermUnavailable(f"{path}: the objective term {term!r} needs {OBJECTIVE_TERMS[term]}, "
+                                         "which this log's free segment does not give")
                 rec = RecordedLog(path=path, log=log, segment=segment, components=comps)
                 self._recorded[path] = rec
             out.append(rec)
@@ -239,17 +292,18 @@ class ReplayObjective:
             first = (str(exc).splitlines() or [""])[0]
             raise ObjectiveError(f"{recorded.name}: replay failed: {type(exc).__name__}: {first}") from exc
 
-    def score(self, sim_columns: Mapping[str, Any], recorded: RecordedLog) -> FidelityResult:
-        """FID of a simulated log of ``recorded`` over the recorded log's segment."""
+    def score(self, sim_columns: Mapping[str, Any], recorded: RecordedLog) -> tuple[FidelityResult, SwingComparison]:
+        """FID and swing figures of a simulated log of ``recorded`` over the recorded log's segment."""
         from grabtwin.spectra import signal_components
 
         try:
             sim = signal_components(sim_columns, self.signals, segment=recorded.segment)
         except ValueError as exc:
             raise ObjectiveError(f"{recorded.name}: simulated log cannot be analysed: {exc}") from exc
-        return fidelity(recorded.components, sim, swing_band_hz=self.swing_band_hz)
+        return (fidelity(recorded.components, sim, swing_band_hz=self.swing_band_hz),
+                compare_swing(recorded.components, sim))
 
-    def evaluate_log(self, datasheet: Datasheet, recorded: RecordedLog) -> FidelityResult:
+    def evaluate_log(self, datasheet: Datasheet, recorded: RecordedLog) -> tuple[FidelityResult, SwingComparison]:
         return self.score(self.simulate(datasheet, recorded).columns, recorded)
 
     def candidate(self, params: Mapping[str, float]) -> Datasheet:
@@ -261,14 +315,22 @@ class ReplayObjective:
         datasheet = self.candidate(params)
         per_log = []
         for rec in self.recorded():
-            result = self.evaluate_log(datasheet, rec)
+            result, swing = self.evaluate_log(datasheet, rec)
+            terms = {"fid": result.fid, "gain": swing.gain_fidelity, "decay": swing.decay_fidelity}
+            # A simulated swing without the figure the recording has scores 0 in
+            # compare_swing; a term is None only where the recording lacks it,
+            # which recorded() has refused for the chosen terms.
             per_log.append(
                 {
                     "log": rec.name,
                     "fid": result.fid,
+                    "gain_fidelity": swing.gain_fidelity,
+                    "decay_fidelity": swing.decay_fidelity,
+                    "score": math.fsum(terms[t] for t in self.terms) / len(self.terms),
                     "segment_s": [float(rec.segment[0]), float(rec.segment[1])],
                     "matches": _components_json(result),
+                    "swing": swing.rows(),
                 }
             )
-        fid = math.fsum(p["fid"] for p in per_log) / len(per_log)
-        return fid, {"logs": per_log}
+        score = math.fsum(p["score"] for p in per_log) / len(per_log)
+        return score, {"logs": per_log, "terms": list(self.terms)}

@@ -12,6 +12,7 @@ grabtwin.calibrate.objective), so they sum to 1 over the whole table.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from collections.abc import Mapping, Sequence
@@ -27,13 +28,16 @@ from grabtwin.io.datasheet import Datasheet, save_datasheet, with_values
 
 __all__ = [
     "FrequencyRow",
+    "SwingRow",
     "at_bounds",
     "format_parameters",
+    "format_swing_table",
     "format_table",
     "frequency_rows",
     "plot_design",
     "plot_spectra",
     "summary_text",
+    "swing_rows",
     "write_calibrated_datasheet",
     "write_outputs",
     "write_result",
@@ -86,6 +90,81 @@ def frequency_rows(calibrated: Any, initial: Any | None) -> list[FrequencyRow]:
                 )
             )
     return rows
+
+
+@dataclass(frozen=True)
+class SwingRow:
+    """One swing direction of one log: recorded, initial and calibrated (grabtwin.calibrate.swing_fidelity)."""
+
+    log: str
+    direction: str
+    source: str
+    f_real_hz: float
+    f_sim_hz: float | None
+    zeta_real: float | None
+    zeta_sim_initial: float | None
+    zeta_sim: float | None
+    pressure_signal: str
+    gain_real: float | None  # [Pa/m]
+    gain_sim_initial: float | None
+    gain_sim: float | None
+
+
+def swing_rows(calibrated: Any, initial: Any | None) -> list[SwingRow]:
+    """One row per swing direction a recorded log shows, from the objective's components documents."""
+    cal_logs = _logs(calibrated)
+    ini_logs = _logs(initial) if initial is not None else [None] * len(cal_logs)
+    from grabtwin.calibrate.swing_fidelity import DIRECTIONS
+
+    rows = []
+    for cal, ini in zip(cal_logs, ini_logs):
+        swing = cal.get("swing", {})
+        for d, c in sorted(swing.items(), key=lambda kv: list(DIRECTIONS).index(kv[0])):
+            i = {} if ini is None else ini.get("swing", {}).get(d, {})
+            rows.append(SwingRow(
+                log=cal["log"], direction=d, source=c["source"], f_real_hz=c["f_real_hz"], f_sim_hz=c["f_sim_hz"],
+                zeta_real=c["zeta_real"], zeta_sim_initial=i.get("zeta_sim"), zeta_sim=c["zeta_sim"],
+                pressure_signal=c["pressure_signal"], gain_real=c["pressure_per_m_real"],
+                gain_sim_initial=i.get("pressure_per_m_sim"), gain_sim=c["pressure_per_m_sim"],
+            ))
+    return rows
+
+
+def _fmt_zeta(z: float | None) -> str:
+    return "-" if z is None else f"{z:.4f}"
+
+
+def _fmt_gain(g: float | None, ref: float | None) -> str:
+    if g is None:
+        return "-"
+    ratio = "" if ref is None or ref == g else f" (x{g / ref:.2f})"
+    return f"{g / 1e5:.1f}{ratio}"
+
+
+def format_swing_table(rows: Sequence[SwingRow]) -> str:
+    """The swing's decay and pressure gain as fixed-width text (one line per log and direction)."""
+    several = len({r.log for r in rows}) > 1
+    head = (["log"] if several else []) + ["swing", "zeta real", "zeta sim initial", "zeta sim calibrated",
+                                            "pressure per m real [bar/m]", "sim initial", "sim calibrated"]
+    body = [
+        ([r.log] if several else [])
+        + [f"{r.direction} ({r.source})", _fmt_zeta(r.zeta_real), _fmt_zeta(r.zeta_sim_initial), _fmt_zeta(r.zeta_sim),
+           "-" if r.gain_real is None else f"{r.gain_real / 1e5:.1f} ({r.pressure_signal})",
+           _fmt_gain(r.gain_sim_initial, r.gain_real), _fmt_gain(r.gain_sim, r.gain_real)]
+        for r in rows
+    ]
+    widths = [max(len(row[i]) for row in [head, *body]) for i in range(len(head))]
+    lines = ["  ".join(c.ljust(w) for c, w in zip(head, widths)).rstrip()]
+    lines += ["  ".join(c.ljust(w) for c, w in zip(row, widths)).rstrip() for row in body]
+    return "\n".join(lines)
+
+
+def _mean_over_logs(components: Any | None, key: str) -> float | None:
+    """A per-log figure of a components document averaged over the logs that have it."""
+    if components is None:
+        return None
+    values = [d[key] for d in _logs(components) if d.get(key) is not None]
+    return math.fsum(values) / len(values) if values else None
 
 
 def _fmt_hz(f: float | None) -> str:
@@ -321,9 +400,19 @@ def write_outputs(
     plot_design(out / "fid_design.png", list(records), factors, best)
     plots.append("fid_design.png")
 
+    initial_doc = None if initial is None else initial.components
+    result_terms = list(best.components.get("terms", ["fid"]))
+    matches = [m for d in best.components["logs"] for m in d["matches"]]
     result: dict[str, Any] = {
-        "fid": outcome.best_fid,
-        "fid_initial": outcome.initial_fid,
+        # The FID of the chosen run, whatever the objective that chose it.
+        "fid": _mean_over_logs(best.components, "fid"),
+        "fid_initial": _mean_over_logs(initial_doc, "fid"),
+        "gain_fidelity": _mean_over_logs(best.components, "gain_fidelity"),
+        "gain_fidelity_initial": _mean_over_logs(initial_doc, "gain_fidelity"),
+        "decay_fidelity": _mean_over_logs(best.components, "decay_fidelity"),
+        "decay_fidelity_initial": _mean_over_logs(initial_doc, "decay_fidelity"),
+        "objective": {"terms": result_terms, "value": outcome.best_fid, "value_initial": outcome.initial_fid,
+                      "value_design_best": outcome.doe_best_fid},
         "runs": outcome.runs_done,
         "components": [
             {
@@ -333,20 +422,27 @@ def write_outputs(
                 "weight": r.weight,
                 "log": r.log,
                 "f_sim_initial_hz": r.f_sim_initial_hz,
+                "a_real": m.get("a_real"),
+                "a_sim": m.get("a_sim"),
+                "zeta_real": m.get("zeta_real"),
+                "zeta_sim": m.get("zeta_sim"),
             }
-            for r in rows
+            for r, m in zip(rows, matches)
         ],
+        "swing": [dataclasses.asdict(r) for r in swing_rows(best.components, initial_doc)],
         "parameters": {
             "initial": dict(outcome.initial_parameters),
             "calibrated": dict(outcome.best_parameters),
         },
         "fid_per_log": [
             {"log": d["log"], "fid_initial": fid_initial_by_log.get(d["log"]), "fid": d["fid"],
+             "gain_fidelity": d.get("gain_fidelity"), "decay_fidelity": d.get("decay_fidelity"),
              "segment_s": d["segment_s"]}
             for d in best.components["logs"]
         ],
         "best_run": {"phase": outcome.best_phase, "run_index": outcome.best_run_index},
-        "fid_design_best": outcome.doe_best_fid,
+        # The design's best value of the objective: its FID when the objective is FID alone.
+        "fid_design_best": outcome.doe_best_fid if result_terms == ["fid"] else None,
         "runs_failed": outcome.runs_failed,
         "runs_by_phase": {"initial": sum(r.phase == "initial" for r in records), "doe": outcome.doe_runs,
                           "refine": outcome.refine_runs},
@@ -376,16 +472,24 @@ def summary_text(result: Mapping[str, Any], factors: Sequence[Factor]) -> str:
     fid0 = result["fid_initial"]
     best = result["best_run"]
     timing = result["timing"]
+    objective = result["objective"]
     lines = [
         f"initial FID    {'failed' if fid0 is None else f'{fid0:.4f}'}  (datasheet ballpark)",
         (f"calibrated FID {result['fid']:.4f}  ({best['phase']} run {best['run_index']}; {result['runs']} runs, "
          f"{result['runs_failed']} failed; {timing['wall_s']:.1f} s)"),
     ]
+    for name in ("gain", "decay"):
+        v, v0 = result[f"{name}_fidelity"], result[f"{name}_fidelity_initial"]
+        if v is not None:
+            lines.append(f"{name} fidelity {'-' if v0 is None else f'{v0:.4f}'} -> {v:.4f}")
+    if objective["terms"] != ["fid"]:
+        lines.append(f"objective {'+'.join(objective['terms'])}: {objective['value']:.4f} (the mean of its terms)")
     if len(result["fid_per_log"]) > 1:
         for d in result["fid_per_log"]:
             f0 = d["fid_initial"]
             lines.append(f"  {d['log']}: {'-' if f0 is None else f'{f0:.4f}'} -> {d['fid']:.4f}")
-    lines += ["", format_table(rows), "",
+    swing = [SwingRow(**r) for r in result.get("swing", [])]
+    lines += ["", format_table(rows), *(["", format_swing_table(swing)] if swing else []), "",
               format_parameters(factors, result["parameters"]["initial"], result["parameters"]["calibrated"])]
     for b in result["at_bounds"]:
         lines.append(f"note: {b['key']} is at the {b['side']} end of its range: the best value may lie outside; "
