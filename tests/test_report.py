@@ -326,6 +326,20 @@ def test_the_fid_before_and_after_are_result_jsons(tree, dirs):
         assert float(row[2]) == pytest.approx(result["parameters"]["calibrated"][row[0]], rel=1e-5)
 
 
+def test_the_swing_decay_and_gain_shown_are_result_jsons(tree, dirs):
+    result = json.loads((dirs["calibration"] / "result.json").read_text())
+    (table,) = tree.find("table", "swing")
+    rows = table_rows(table)
+    assert [r[0] for r in rows] == [f"{w['direction']} ({w['source']})" for w in result["swing"]]
+    for row, w in zip(rows, result["swing"]):
+        assert float(row[1]) == pytest.approx(w["zeta_real"], rel=1e-2)
+        assert float(row[3]) == pytest.approx(w["zeta_sim"], rel=1e-2)
+        assert float(row[4]) == pytest.approx(w["gain_real"] / 1e5, abs=0.05)
+        value, ratio = row[6].split(" (×")
+        assert float(value) == pytest.approx(w["gain_sim"] / 1e5, abs=0.05)
+        assert float(ratio.rstrip(")")) == pytest.approx(w["gain_sim"] / w["gain_real"], abs=0.005)
+
+
 def test_the_gains_shown_are_gains_csvs(tree, dirs):
     from grabtwin.commissioning.report import format_value
 

@@ -569,6 +569,25 @@ def calibration_section(inp: CalibrationInput, anchor: str) -> str:
                                                              "calibrated [Hz]", "weight"], rows,
                             cls="data components"))
 
+    swing = r.get("swing")
+    if isinstance(swing, list) and swing:
+        several = len({w.get("log") for w in swing if isinstance(w, dict)}) > 1
+        rows = []
+        for w in swing:
+            if not isinstance(w, dict):
+                continue
+            real = w.get("gain_real")
+            rows.append(([_txt(w.get("log", "?"))] if several else [])
+                        + [_txt(f"{w.get('direction', '?')} ({w.get('source', '?')})"),
+                           _num(format_value(w.get("zeta_real"), 3)), _num(format_value(w.get("zeta_sim_initial"), 3)),
+                           _num(format_value(w.get("zeta_sim"), 3)),
+                           _num(_bar_per_m(real, None)), _num(_bar_per_m(w.get("gain_sim_initial"), real)),
+                           _num(_bar_per_m(w.get("gain_sim"), real))])
+        parts.append("<h3>Swing decay and pressure per metre of swing: recorded and simulated</h3>")
+        parts.append(_table((["log"] if several else []) + [
+            "swing", "damping ratio recorded", "datasheet", "calibrated", "pressure per m recorded [bar/m]",
+            "datasheet", "calibrated"], rows, cls="data swing"))
+
     parts.append("<h3>Spectra</h3>")
     for image in inp.spectra:
         parts.append(_figure(image, f"{image.name}: amplitude spectra, recorded, datasheet and calibrated"))
@@ -578,6 +597,14 @@ def calibration_section(inp: CalibrationInput, anchor: str) -> str:
     parts.append(_notes(inp.notes))
     parts.append("</section>")
     return "\n".join(parts)
+
+
+def _bar_per_m(value: Any, reference: Any) -> str:
+    """A pressure gain in bar/m, with its ratio to the recorded one."""
+    if not isinstance(value, (int, float)):
+        return "-"
+    ratio = f" (×{value / reference:.2f})" if isinstance(reference, (int, float)) and reference else ""
+    return f"{value / 1e5:.1f}{ratio}"
 
 
 def _middle(values: Sequence[float]) -> float:
