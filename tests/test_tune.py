@@ -1,9 +1,9 @@
 """``grabtwin tune``: the damping controller tuned in the full twin,
 resumable after a SIGKILL without running an evaluation twice.
 
-One short tune (the sample machine at 5 m, 3 design points + 2 Nelder-Mead
-evaluations, a 20 deg slew judged one swing period after the residual's
-start: 20 closed-loop runs with the baselines) is run twice side by side:
+One short tune (the sample machine at 5 m, the textbook gains and 3 design
+points + 2 Nelder-Mead evaluations, a 20 deg slew judged one swing period
+after the residual's start: 21 closed-loop runs with the baselines) is run twice side by side:
 once uninterrupted (the reference) and once killed during its refinement
 and resumed with the same command. Every evaluation is deterministic (the
 pressure noise is seeded; the twin gives the same columns bit for bit in
@@ -36,7 +36,7 @@ ROOT = Path(__file__).resolve().parents[1]
 SAMPLE = Path(str(resources.files("grabtwin") / "data" / "sample" / "sample-01-slew90-L05.toml"))
 SHORT = ["--cable-length", "5:5:1", "--runs", "3", "--refine", "2", "--manoeuvre", "20:1"]
 SHORT_API = dict(cable_lengths="5:5:1", runs=3, refine=2, manoeuvre=SlewManoeuvre(angle_deg=20.0, after_stop_periods=1.0))
-TOTAL = 1 + 3 + 2 + 14  # uncontrolled, design, refinement, baselines (damping at 0 is the tuned run itself)
+TOTAL = 1 + 1 + 3 + 2 + 14  # uncontrolled, textbook, design, refinement, baselines (damping at 0 is the tuned run itself)
 LIMIT_S = 300  # per command: a stuck process fails the test instead of hanging it
 
 
@@ -112,7 +112,7 @@ def tunes(tmp_path_factory) -> Tunes:
 def test_a_killed_tune_resumed_gives_the_uninterrupted_result_running_nothing_twice(tunes):
     ref, res = tunes.reference, tunes.resumed
     # Killed mid-way: the design done, part of the refinement, no baseline.
-    assert 1 + 3 + 1 <= tunes.rows_at_kill < TOTAL and tunes.refine_rows_at_kill >= 1
+    assert 1 + 1 + 3 + 1 <= tunes.rows_at_kill < TOTAL and tunes.refine_rows_at_kill >= 1
     # The same result: the same gains and cost, the same baselines, bit for bit.
     for name in ("gains.csv", "baselines.csv", "damping.toml"):
         assert (res / name).read_text() == (ref / name).read_text(), name

@@ -1,15 +1,18 @@
 """``grabtwin tune``: virtual commissioning of the swing damping controller
 (grabtwin.assist.damping) in the full twin.
 
-For each cable length, independently: a Latin hypercube (``runs`` points,
+For each cable length, independently: the textbook setting (TEXTBOOK_GAINS:
+damping ratio 0.7 at the swing's own frequency, the slew given back at it;
+what a commissioning engineer would set by hand, as the calibration starts
+from the datasheet's ballpark) and a Latin hypercube (``runs`` points,
 seed 0, grabtwin.calibrate.design) over the controller's three pole
 settings in the box
 
     damping_ratio in [0.2, 1.2], frequency_ratio in [0.8, 1.3], pole_ratio in [0.2, 2.0]
 
 (inside grabtwin.assist.damping.GAIN_BOUNDS), then a bounded Nelder-Mead
-(grabtwin.calibrate.refine, ``refine`` new evaluations) from the best
-design point. One evaluation is one standard slew-and-stop in the full twin
+(grabtwin.calibrate.refine, ``refine`` new evaluations) from the best of
+those: the tuned gains are never worse than the textbook ones. One evaluation is one standard slew-and-stop in the full twin
 (grabtwin.assist.closed_loop.run_closed_loop: both FMUs, 2 bar of seeded
 pressure noise, the soft sensor in the loop) with a DampingSettings of one
 DampingGains at that length, judged against the uncontrolled run of the
@@ -96,6 +99,7 @@ __all__ = [
     "FREQUENCY_ERRORS",
     "METHODS",
     "PID_KP_SCAN",
+    "TEXTBOOK_GAINS",
     "BaselineRow",
     "LengthResult",
     "TuneError",
@@ -118,6 +122,11 @@ DEFAULT_RUNS = 8
 DEFAULT_REFINE = 12
 BOX = {"damping_ratio": (0.2, 1.2), "frequency_ratio": (0.8, 1.3), "pole_ratio": (0.2, 2.0)}
 GAIN_NAMES = tuple(BOX)
+# The design's first point at every length (run index 0 of the doe phase).
+# On the sample machine at 15 m it meets every target but the added time
+# (1.07 periods, BENCHMARKS.md), where 8 design points had found none clear
+# of relief.
+TEXTBOOK_GAINS = {"damping_ratio": 0.7, "frequency_ratio": 1.0, "pole_ratio": 1.0}
 FREQUENCY_ERRORS = (0.0, 0.15, -0.15)
 PID_KP_SCAN = (0.05, 0.05 + 0.25 / 3.0, 0.05 + 0.5 / 3.0, 0.3)  # 4 values evenly over [0.05, 0.3] valve per MPa
 METHODS = ("uncontrolled", "damping", "pid", "zv", "zvd")
@@ -329,6 +338,7 @@ def _store_key(ds, backend: str, lengths, runs: int, refine: int, manoeuvre: Sle
         "noise_pa": NOISE_PA,
         "noise_seed": NOISE_SEED,
         "design_seed": DESIGN_SEED,
+        "textbook_gains": dict(TEXTBOOK_GAINS),
         "box": {k: list(v) for k, v in BOX.items()},
         "refine_settings": dataclasses.asdict(refine_settings),
         "frequency_errors": list(FREQUENCY_ERRORS),
@@ -694,7 +704,7 @@ def tune(datasheet_path: str | Path, out_dir: str | Path, *, cable_lengths: str 
             session = _Session(store, executor, evaluate, say)
             if say is not None:
                 say(f"{len(lengths)} cable length(s) {', '.join(f'{v:g}' for v in lengths)} m: "
-                    f"{runs} design + {refine} refinement runs each, {backend}, {executor_label}"
+                    f"1 textbook + {runs} design + {refine} refinement runs each, {backend}, {executor_label}"
                     + (f"; {store.count()} run(s) in the store" if store.count() else ""))
             body = _tune_body(session, ds, lengths, runs, refine, refine_settings, design_points)
             records = store.completed_runs()
@@ -705,7 +715,8 @@ def tune(datasheet_path: str | Path, out_dir: str | Path, *, cable_lengths: str 
     return _write_outputs(out, ds, source, lengths, body, records, total, failed, session, wall, {
         "datasheet": source, "backend": backend, "cable_lengths_m": list(lengths), "runs": runs, "refine": refine,
         "executor": executor_label, "fresh": bool(fresh), "manoeuvre": dataclasses.asdict(manoeuvre),
-        "noise_pa": NOISE_PA, "noise_seed": NOISE_SEED, "design": "lhs", "design_seed": DESIGN_SEED,
+        "noise_pa": NOISE_PA, "noise_seed": NOISE_SEED, "design": "textbook + lhs",
+        "textbook_gains": dict(TEXTBOOK_GAINS), "design_seed": DESIGN_SEED,
         "box": {k: list(v) for k, v in BOX.items()}, "refiner": refine_settings.refiner,
         "refine_settings": dataclasses.asdict(refine_settings),
     })
@@ -741,7 +752,8 @@ def _tune_body(session: _Session, ds, lengths, runs, refine_budget, refine_setti
         references[k] = _run_from_data(rec.components["run"])
 
     # The design, every length's points in one batch.
-    points = design_points("lhs", factors, runs, DESIGN_SEED)
+    points = [{f"damping.{g}": v for g, v in TEXTBOOK_GAINS.items()},
+              *design_points("lhs", factors, runs, DESIGN_SEED)]
     tasks = []
     for k, L in enumerate(lengths):
         for j, p in enumerate(points):
