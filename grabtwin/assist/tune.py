@@ -8,7 +8,7 @@ from the datasheet's ballpark) and a Latin hypercube (``runs`` points,
 seed 0, grabtwin.calibrate.design) over the controller's three pole
 settings in the box
 
-    damping_ratio in [0.2, 1.2], frequency_ratio in [0.8, 1.3], pole_ratio in [0.2, 2.0]
+    damping_ratio in [0.2, 1.2], frequency_ratio in [0.6, 1.3], pole_ratio in [0.2, 2.0]
 
 (inside grabtwin.assist.damping.GAIN_BOUNDS), then a bounded Nelder-Mead
 (grabtwin.calibrate.refine, ``refine`` new evaluations) from the best of
@@ -120,7 +120,7 @@ TARGETS = {"residual_ratio_max": 0.10, "added_periods_max": 1.0, "end_error_deg_
 DEFAULT_CABLE_LENGTHS_M = (5.0, 15.0, 40.0)
 DEFAULT_RUNS = 8
 DEFAULT_REFINE = 12
-BOX = {"damping_ratio": (0.2, 1.2), "frequency_ratio": (0.8, 1.3), "pole_ratio": (0.2, 2.0)}
+BOX = {"damping_ratio": (0.2, 1.2), "frequency_ratio": (0.6, 1.3), "pole_ratio": (0.2, 2.0)}
 GAIN_NAMES = tuple(BOX)
 # The design's first point at every length (run index 0 of the doe phase).
 # On the sample machine at 15 m it meets every target but the added time
