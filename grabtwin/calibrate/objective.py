@@ -45,7 +45,7 @@ from typing import Any
 
 from grabtwin.calibrate.factors import Factor
 from grabtwin.calibrate.fidelity import FidelityResult, fidelity
-from grabtwin.calibrate.swing_fidelity import SwingComparison, compare_swing
+from grabtwin.calibrate.swing_fidelity import SwingComparison, compare_swing, swing_figures
 from grabtwin.io.datasheet import Datasheet, with_values
 from grabtwin.spectra import DEFAULT_SIGNALS, Component
 
@@ -188,8 +188,6 @@ def _components_json(result: FidelityResult) -> list[dict[str, Any]]:
 
 
 def _has_term(recorded_components: Mapping[str, Sequence[Component]], term: str) -> bool:
-    from grabtwin.calibrate.swing_fidelity import swing_figures
-
     figures = swing_figures(recorded_components).values()
     if term == "gain":
         return any(f.pressure_per_m is not None for f in figures)

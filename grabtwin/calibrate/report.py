@@ -112,10 +112,10 @@ class SwingRow:
 
 def swing_rows(calibrated: Any, initial: Any | None) -> list[SwingRow]:
     """One row per swing direction a recorded log shows, from the objective's components documents."""
-    cal_logs = _logs(calibrated)
-    ini_logs = _logs(initial) if initial is not None else [None] * len(cal_logs)
     from grabtwin.calibrate.swing_fidelity import DIRECTIONS
 
+    cal_logs = _logs(calibrated)
+    ini_logs = _logs(initial) if initial is not None else [None] * len(cal_logs)
     rows = []
     for cal, ini in zip(cal_logs, ini_logs):
         swing = cal.get("swing", {})
@@ -135,10 +135,10 @@ def _fmt_zeta(z: float | None) -> str:
 
 
 def _fmt_gain(g: float | None, ref: float | None) -> str:
+    """A simulated pressure gain in bar/m, with its ratio to the recorded one."""
     if g is None:
         return "-"
-    ratio = "" if ref is None or ref == g else f" (x{g / ref:.2f})"
-    return f"{g / 1e5:.1f}{ratio}"
+    return f"{g / 1e5:.1f}" + ("" if not ref else f" (x{g / ref:.2f})")
 
 
 def format_swing_table(rows: Sequence[SwingRow]) -> str:
