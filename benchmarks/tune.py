@@ -1,9 +1,10 @@
 """The wall time of ``grabtwin tune`` on its default grid, and what it finds.
 
     python benchmarks/tune.py [--out DIR] [--workers 2] [--runs 8] [--refine 12] [--lengths 5 15 40]
-        [--backend pybullet]
+        [--backend pybullet] [--datasheet FILE.toml]
 
-The sample machine (grabtwin/data/sample/sample-01-slew90-L05.toml), the
+The sample machine (grabtwin/data/sample/sample-01-slew90-L05.toml, or
+--datasheet: the spec's example machine is tests/fixtures/example-machine.toml), the
 default cable lengths (5, 15, 40 m), the default budgets (a Latin hypercube
 of 8 points and 12 Nelder-Mead evaluations per length), the standard 90 deg
 slew-and-stop, two worker processes; always from scratch (fresh). Prints
@@ -34,14 +35,15 @@ def main() -> None:
     parser.add_argument("--refine", type=int, default=DEFAULT_REFINE)
     parser.add_argument("--lengths", type=float, nargs="+", default=None, help="default: tune's (5 15 40 m)")
     parser.add_argument("--backend", default="pybullet")
+    parser.add_argument("--datasheet", type=Path, default=SAMPLE)
     args = parser.parse_args()
     cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    print(f"sample machine, lengths {args.lengths or 'default'}, {args.runs} design + {args.refine} refinement "
+    print(f"{args.datasheet.name}, lengths {args.lengths or 'default'}, {args.runs} design + {args.refine} refinement "
           f"runs per length, {args.backend}, {args.workers} workers on {cpus} CPU(s), "
           f"load average {os.getloadavg()[0]:.1f} at the start", flush=True)
     t0 = time.perf_counter()
     cpu0 = time.process_time()
-    result = tune(SAMPLE, args.out, cable_lengths=args.lengths, backend=args.backend, workers=args.workers,
+    result = tune(args.datasheet, args.out, cable_lengths=args.lengths, backend=args.backend, workers=args.workers,
                   runs=args.runs, refine=args.refine, fresh=True, progress=True)
     wall = time.perf_counter() - t0
     print(f"\nwall time {wall:.1f} s for {result.evaluations_done} closed-loop runs "
