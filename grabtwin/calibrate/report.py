@@ -105,9 +105,9 @@ class SwingRow:
     zeta_sim_initial: float | None
     zeta_sim: float | None
     pressure_signal: str
-    gain_real: float | None  # [Pa/m]
-    gain_sim_initial: float | None
-    gain_sim: float | None
+    pressure_per_m_real: float | None  # [Pa/m]
+    pressure_per_m_sim_initial: float | None
+    pressure_per_m_sim: float | None
 
 
 def swing_rows(calibrated: Any, initial: Any | None) -> list[SwingRow]:
@@ -124,8 +124,8 @@ def swing_rows(calibrated: Any, initial: Any | None) -> list[SwingRow]:
             rows.append(SwingRow(
                 log=cal["log"], direction=d, source=c["source"], f_real_hz=c["f_real_hz"], f_sim_hz=c["f_sim_hz"],
                 zeta_real=c["zeta_real"], zeta_sim_initial=i.get("zeta_sim"), zeta_sim=c["zeta_sim"],
-                pressure_signal=c["pressure_signal"], gain_real=c["pressure_per_m_real"],
-                gain_sim_initial=i.get("pressure_per_m_sim"), gain_sim=c["pressure_per_m_sim"],
+                pressure_signal=c["pressure_signal"], pressure_per_m_real=c["pressure_per_m_real"],
+                pressure_per_m_sim_initial=i.get("pressure_per_m_sim"), pressure_per_m_sim=c["pressure_per_m_sim"],
             ))
     return rows
 
@@ -149,8 +149,9 @@ def format_swing_table(rows: Sequence[SwingRow]) -> str:
     body = [
         ([r.log] if several else [])
         + [f"{r.direction} ({r.source})", _fmt_zeta(r.zeta_real), _fmt_zeta(r.zeta_sim_initial), _fmt_zeta(r.zeta_sim),
-           "-" if r.gain_real is None else f"{r.gain_real / 1e5:.1f} ({r.pressure_signal})",
-           _fmt_gain(r.gain_sim_initial, r.gain_real), _fmt_gain(r.gain_sim, r.gain_real)]
+           "-" if r.pressure_per_m_real is None else f"{r.pressure_per_m_real / 1e5:.1f} ({r.pressure_signal})",
+           _fmt_gain(r.pressure_per_m_sim_initial, r.pressure_per_m_real),
+           _fmt_gain(r.pressure_per_m_sim, r.pressure_per_m_real)]
         for r in rows
     ]
     widths = [max(len(row[i]) for row in [head, *body]) for i in range(len(head))]

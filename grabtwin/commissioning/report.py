@@ -576,13 +576,13 @@ def calibration_section(inp: CalibrationInput, anchor: str) -> str:
         for w in swing:
             if not isinstance(w, dict):
                 continue
-            real = w.get("gain_real")
+            real = w.get("pressure_per_m_real")
             rows.append(([_txt(w.get("log", "?"))] if several else [])
                         + [_txt(f"{w.get('direction', '?')} ({w.get('source', '?')})"),
                            _num(format_value(w.get("zeta_real"), 3)), _num(format_value(w.get("zeta_sim_initial"), 3)),
                            _num(format_value(w.get("zeta_sim"), 3)),
-                           _num(_bar_per_m(real, None)), _num(_bar_per_m(w.get("gain_sim_initial"), real)),
-                           _num(_bar_per_m(w.get("gain_sim"), real))])
+                           _num(_bar_per_m(real, None)), _num(_bar_per_m(w.get("pressure_per_m_sim_initial"), real)),
+                           _num(_bar_per_m(w.get("pressure_per_m_sim"), real))])
         parts.append("<h3>Swing decay and pressure per metre of swing: recorded and simulated</h3>")
         parts.append(_table((["log"] if several else []) + [
             "swing", "damping ratio recorded", "datasheet", "calibrated", "pressure per m recorded [bar/m]",
