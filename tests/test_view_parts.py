@@ -15,7 +15,8 @@ from grabtwin.io.datasheet import load_datasheet
 from grabtwin.model.parameters import mechanical_model, tip_position_m
 from grabtwin.model.urdf import urdf_string
 from grabtwin.view import panels
-from grabtwin.view.scene import parse_urdf, quat_between, quat_rotate
+from grabtwin.view.scene import (GROUND_CENTRE, GROUND_HALF_M, GROUND_STEP_M, ground_lines, parse_urdf, quat_between,
+                                 quat_rotate)
 from grabtwin.view.source import parse_result
 from grabtwin.view.spectrum import window_spectrum
 
@@ -86,6 +87,23 @@ def test_the_grab_hangs_where_the_twin_has_it(model):
     com = hook + quat_rotate(server.scene.nodes["/hanging/grab"].wxyz, scene.urdf.com["grab"])
     assert com == pytest.approx(grab, abs=1e-9)
     assert server.scene.nodes["/hanging/rope"].position == pytest.approx(tuple(tip))
+
+
+def test_the_ground_is_a_grid_of_lines_on_z_0_under_the_machines_reach(model):
+    lines = ground_lines()
+    per_way = round(2 * GROUND_HALF_M / GROUND_STEP_M) + 1
+    assert lines.shape == (2 * per_way, 2, 3)
+    assert np.all(lines[:, :, 2] == 0.0)
+    lo = np.array(GROUND_CENTRE) - GROUND_HALF_M
+    hi = np.array(GROUND_CENTRE) + GROUND_HALF_M
+    np.testing.assert_allclose(lines[:, :, :2].min(axis=(0, 1)), lo)
+    np.testing.assert_allclose(lines[:, :, :2].max(axis=(0, 1)), hi)
+    # Each line runs along x or along y, across the whole square.
+    d = np.abs(lines[:, 1, :2] - lines[:, 0, :2])
+    assert np.all(np.sort(d, axis=1) == [0.0, 2 * GROUND_HALF_M])
+    # The boom tip's reach over the luff range lies on it, whichever way the machine slews.
+    reach = max(tip_position_m(model, a)[0] for a in (model.luff_min_rad, model.luff_max_rad))
+    assert reach + np.hypot(*GROUND_CENTRE) <= GROUND_HALF_M
 
 
 def test_quat_between_takes_one_direction_to_the_other():

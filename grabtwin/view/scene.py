@@ -27,6 +27,25 @@ COLOURS = {
 }
 ROPE_COLOUR = (30, 30, 30)
 PATH_COLOUR = (200, 40, 40)
+GROUND_COLOUR = (170, 174, 180)
+# The ground is a grid of lines, not a surface: a software renderer (SwiftShader)
+# shades every pixel a surface covers, and a 60 m box under the machine made a
+# frame cost it 46 ms of CPU; with the lines a frame costs 20 (BENCHMARKS.md,
+# the view).
+GROUND_HALF_M = 30.0
+GROUND_STEP_M = 5.0
+GROUND_CENTRE = (5.0, 0.0)  # under the boom's reach
+
+
+def ground_lines() -> np.ndarray:
+    """(n, 2, 3) segments of the ground's grid at z = 0: a square of side
+    2 GROUND_HALF_M, a line every GROUND_STEP_M each way."""
+    cx, cy = GROUND_CENTRE
+    ticks = np.arange(-GROUND_HALF_M, GROUND_HALF_M + 1e-9, GROUND_STEP_M)
+    lo, hi = -GROUND_HALF_M, GROUND_HALF_M
+    lines = [((cx + t, cy + lo, 0.0), (cx + t, cy + hi, 0.0)) for t in ticks]
+    lines += [((cx + lo, cy + t, 0.0), (cx + hi, cy + t, 0.0)) for t in ticks]
+    return np.array(lines, dtype=np.float32)
 
 
 @dataclass
@@ -150,8 +169,7 @@ class MachineScene:
         self._transforms: dict[str, tuple[np.ndarray, np.ndarray]] = {}  # joint -> (origin xyz, origin wxyz)
         self._hang_joint: Joint | None = None
         self._hanging_links: list[str] = []
-        # The ground: a flat box, not viser's shader grid (a full-screen fragment shader is costly in software GL).
-        scene.add_box("/ground", dimensions=(60.0, 60.0, 0.02), color=(225, 228, 232), position=(5.0, 0.0, -0.01))
+        scene.add_line_segments("/ground", points=ground_lines(), colors=GROUND_COLOUR, line_width=1.0)
         root = self.urdf.root
         self._add_link(f"/machine/{root}", root)
         self._build(root, f"/machine/{root}")
