@@ -9,13 +9,17 @@ error against the commissioning sensors on logs its twin was not fitted to.
    sample and on each pair, the estimate of every other sample checked
    against its grab sensors (grabtwin.assist.estimate.swing_errors: RMS error
    as a fraction of the recorded swing's RMS, phase error, free swing and
-   slew). The calibrations are kept in --out and resumed on a rerun.
-3. Robustness: the same with 2 bar of white noise on every pressure, a 3 bar
-   offset on p_slew_a and 5 % dropouts.
-4. A cable length 10 % off (the commissioning engineer's most common
+   slew); without commissioning, then commissioned on the logs it was
+   fitted to (grabtwin.assist.sensor_commissioning). The calibrations are
+   kept in --out and resumed on a rerun.
+3. The ballpark datasheet, not calibrated, commissioned on one sample, the
+   others estimated.
+4. Robustness: 2 bar of white noise on every pressure, a 3 bar offset on
+   p_slew_a and 5 % dropouts.
+5. A cable length 10 % off (the commissioning engineer's most common
    mistake): the log's cable_length scaled by 1.1.
-5. The plot for the README: sample-02 estimated with the twin fitted to
-   sample-01, against the recorded swing.
+6. The plot for the README: sample-02 estimated with the twin fitted to and
+   commissioned on sample-01, against the recorded swing.
 """
 
 from __future__ import annotations
@@ -30,6 +34,7 @@ import numpy as np
 
 from grabtwin.assist.estimate import degraded_pressures, estimate_log, swing_errors
 from grabtwin.assist.estimator import SwingEstimator
+from grabtwin.assist.sensor_commissioning import commission_sensor
 from grabtwin.calibrate.api import calibrate
 from grabtwin.io.datasheet import load_datasheet
 from grabtwin.io.machine_log import read_log
@@ -85,24 +90,45 @@ def main() -> int:
 
     header = ("| fitted on → estimated | tang. free RMS | phase | amplitude | tang. slew | tang. 1st period "
               "| radial free RMS | phase | issue's tolerances |\n|---|---|---|---|---|---|---|---|---|")
-    print(header)
-    for fitted, ds in fits.items():
+    commissioned = {fitted: commission_sensor(ds, [logs[n] for n in fitted]) for fitted, ds in fits.items()}
+    for title, use in (("not commissioned", False), ("commissioned on the logs fitted to", True)):
+        print(f"\n{title}:\n" + header)
+        for fitted, ds in fits.items():
+            for name, log in logs.items():
+                if name in fitted:
+                    continue
+                label = f"{'+'.join(n[7:9] for n in fitted)} → {name[7:9]}"
+                c = commissioned[fitted] if use else None
+                print(row(label, swing_errors(ds, log, estimate_log(ds, log, commissioning=c))))
+    print("\nthe commissioning (swing length per plane, m):")
+    for fitted, c in commissioned.items():
+        print(f"  {'+'.join(n[7:9] for n in fitted)}: {c.summary()}")
+    ballpark = load_datasheet(SAMPLES / f"{NAMES[0]}.toml")
+    print("\nthe ballpark datasheet, not calibrated, commissioned on one log:\n"
+          "| commissioned on → estimated | tang. free RMS | phase | amplitude | tang. slew | tang. 1st period "
+          "| radial free RMS | phase | issue's tolerances | swing length |\n|---|---|---|---|---|---|---|---|---|---|")
+    for one in NAMES:
+        c = commission_sensor(ballpark, [logs[one]])
         for name, log in logs.items():
-            if name in fitted:
-                continue
-            label = f"{'+'.join(n[7:9] for n in fitted)} → {name[7:9]}"
-            print(row(label, swing_errors(ds, log, estimate_log(ds, log))))
-    print("\nwith 2 bar noise, 3 bar offset on p_slew_a, 5 % dropouts:\n" + header)
+            if name != one:
+                e = swing_errors(ballpark, log, estimate_log(ballpark, log, commissioning=c))
+                print(row(f"{one[7:9]} → {name[7:9]}", e) + f" {c.summary()} |")
+    c01 = commissioned[(NAMES[0],)]
+    print("\nwith 2 bar noise, 3 bar offset on p_slew_a, 5 % dropouts (fitted on 01; not commissioned, "
+          "commissioned):\n" + header)
     for name in NAMES[1:]:
         bad = degraded_pressures(logs[name])
-        print(row(f"01 → {name[7:9]}", swing_errors(ds01, bad, estimate_log(ds01, bad))))
-    print("\ncable length entered 10 % long:\n" + header)
+        for c in (None, c01):
+            print(row(f"01 → {name[7:9]}", swing_errors(ds01, bad, estimate_log(ds01, bad, commissioning=c))))
+    print("\ncable length entered 10 % long (fitted on 01; not commissioned, commissioned with the right "
+          "length):\n" + header)
     for name in NAMES[1:]:
         log = logs[name]
         wrong = dataclasses.replace(log, columns={**log.columns, "cable_length": log["cable_length"] * 1.1})
-        est = estimate_log(ds01, wrong)
-        e = swing_errors(ds01, log, est)
-        print(row(f"01 → {name[7:9]}", e) + f" f_t {np.median(est['est_freq_tangential']):.4f} Hz")
+        for c in (None, c01):
+            est = estimate_log(ds01, wrong, commissioning=c)
+            e = swing_errors(ds01, log, est)
+            print(row(f"01 → {name[7:9]}", e) + f" f_t {np.median(est['est_freq_tangential']):.4f} Hz")
 
     if args.plot is not None:
         import matplotlib
@@ -114,7 +140,7 @@ def main() -> int:
         from grabtwin.twin.simulated_log import swing_components
 
         log = logs[NAMES[1]]
-        est = estimate_log(ds01, log)
+        est = estimate_log(ds01, log, commissioning=commissioned[(NAMES[0],)])
         model = mechanical_model(ds01, float(log["cable_length"][0]))
         rec = swing_components(model, log["slew_angle"], log["luff_angle"], log["grab_x"], log["grab_y"])
         rest = log.time < log.time[0] + 1.0
@@ -125,7 +151,7 @@ def main() -> int:
             ax.set_ylabel(f"swing {plane} [m]")
             ax.grid(alpha=0.3)
         axes[0].legend(loc="upper right")
-        axes[0].set_title("sample-02 (12 m) estimated with the twin fitted to sample-01 (5 m)")
+        axes[0].set_title("sample-02 (12 m) estimated with the twin fitted to and commissioned on sample-01 (5 m)")
         axes[1].set_xlabel("time [s]")
         fig.tight_layout()
         args.plot.parent.mkdir(parents=True, exist_ok=True)

@@ -60,6 +60,8 @@ _EXPORTS: dict[str, str] = {
     "EstimatorSettings": "grabtwin.assist.estimator",
     "estimate_log": "grabtwin.assist.estimate",
     "swing_errors": "grabtwin.assist.estimate",
+    "commission_sensor": "grabtwin.assist.sensor_commissioning",
+    "SensorCommissioning": "grabtwin.assist.sensor_commissioning",
     # the assistance: the swing damped through the slew valve, and its baselines
     "DampingController": "grabtwin.assist.damping",
     "DampingGains": "grabtwin.assist.damping",
@@ -141,6 +143,7 @@ if TYPE_CHECKING:  # for type checkers and IDEs; never executed
     from grabtwin.assist.damping import DampingController, DampingGains, DampingSettings
     from grabtwin.assist.estimate import estimate_log, swing_errors
     from grabtwin.assist.estimator import EstimatorSettings, SwingEstimator
+    from grabtwin.assist.sensor_commissioning import SensorCommissioning, commission_sensor
     from grabtwin.assist.shaping import InputShaper
     from grabtwin.backends.base import SimulationDiverged
     from grabtwin.calibrate.api import (

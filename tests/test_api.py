@@ -42,6 +42,8 @@ DOCUMENTED = {
     "linear_swing_modes": "grabtwin.twin.swing_modes", "ModeValues": "grabtwin.twin.swing_modes",
     "SwingEstimator": "grabtwin.assist.estimator", "EstimatorSettings": "grabtwin.assist.estimator",
     "estimate_log": "grabtwin.assist.estimate", "swing_errors": "grabtwin.assist.estimate",
+    "commission_sensor": "grabtwin.assist.sensor_commissioning",
+    "SensorCommissioning": "grabtwin.assist.sensor_commissioning",
 }
 
 

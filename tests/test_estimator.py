@@ -95,9 +95,10 @@ def test_tangential_swing_on_logs_not_fitted_to(errors, name):
 @pytest.mark.parametrize("name", ["02", "03"])
 def test_radial_swing_on_logs_not_fitted_to(errors, name):
     e = errors[name]["phases"]["radial"]
-    # Measured: 02: 13.3 % (phase -4.2 deg), 03: 21.2 % (-2.7 deg): the issue's
-    # 20 % holds on 02 only. The radial rest offset is left out (see below).
-    assert e["free_swing"]["rms_fraction"] <= {"02": 0.15, "03": 0.23}[name]
+    # Measured: 02: 11.7 % (phase -5.0 deg), 03: 19.5 % (-4.5 deg), without
+    # commissioning (test_sensor_commissioning has it). The radial rest offset
+    # is left out (see below).
+    assert e["free_swing"]["rms_fraction"] <= {"02": 0.13, "03": 0.21}[name]
     assert abs(e["free_swing"]["phase_deg"]) <= 6.0
 
 

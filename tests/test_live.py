@@ -25,6 +25,7 @@ from grabtwin.live.stream import hostile_datagrams, play_datagrams
 
 DATASHEET = SAMPLE_DIR / "sample-01-slew90-L05.toml"
 LOG = SAMPLE_DIR / "sample-01-slew90-L05.csv"
+COMMISSION_LOG = SAMPLE_DIR / "sample-03-luff-slew-L08.csv"  # another log of the machine
 CLI = [sys.executable, "-m", "grabtwin.cli"]
 
 
@@ -107,7 +108,8 @@ def test_live_equals_offline(tmp_path, backend):
     from grabtwin.spectra.signals import longest_free_segment
 
     sub = Subscriber()
-    proc, port = start_live(tmp_path / "rec", backend=backend, publish=sub.address)
+    proc, port = start_live(tmp_path / "rec", "--commission", str(COMMISSION_LOG), backend=backend,
+                            publish=sub.address)
     try:
         streamed = subprocess.run([*CLI, "stream", str(LOG), "--to", f"127.0.0.1:{port}", "--speed", "10"],
                                   capture_output=True, text=True, timeout=60)
@@ -143,11 +145,14 @@ def test_live_equals_offline(tmp_path, backend):
     assert isinstance(last["lateness_p99"], float) and math.isfinite(last["lateness_p99"])
     assert last["freq_tangential"] == pytest.approx(offline.frequency_hz, rel=0.01)
     # The soft sensor runs on the streamed samples: the published estimate is
-    # `grabtwin estimate`'s of the same log at the result's time (the same
-    # estimator fed the same samples in the same order).
+    # `grabtwin estimate --commission`'s of the same log at the result's time
+    # (the same estimator, commissioned on the same log, fed the same samples
+    # in the same order).
     from grabtwin.assist.estimate import estimate_log
+    from grabtwin.assist.sensor_commissioning import commission_sensor
 
-    estimate = estimate_log(load_datasheet(DATASHEET), recorded)
+    ds = load_datasheet(DATASHEET)
+    estimate = estimate_log(ds, recorded, commissioning=commission_sensor(ds, [read_log(COMMISSION_LOG)]))
     # In every result from the first: the soft sensor is built with the twin.
     # A result's time is the twin's, up to one 2 ms step past its last sample.
     rows = np.searchsorted(recorded.time, [r["time"] for r in ok], side="right") - 1
@@ -156,6 +161,9 @@ def test_live_equals_offline(tmp_path, backend):
         assert all(isinstance(r[key], float) for r in ok), key
         # Measured: equal to the last digit the stream carries.
         np.testing.assert_allclose([r[key] for r in ok], estimate[key][rows], atol=1e-9, rtol=0)
+    # And it is the commissioned one: uncommissioned, its pendulum is 1.67 m short.
+    bare = estimate_log(ds, recorded)["est_swing_tangential"][rows]
+    assert np.max(np.abs(bare - [r["est_swing_tangential"] for r in ok])) > 0.01
 
 
 def test_hostile_stream(tmp_path):

@@ -2,7 +2,8 @@
 at its present cable length and luff: the swing modes over the operating
 range (grabtwin.assist.mode_survey, ``grabtwin modes``), the grab's swing
 read from the pressures and joints, the soft sensor
-(grabtwin.assist.estimator, ``grabtwin estimate``, and in ``grabtwin live``),
+(grabtwin.assist.estimator, ``grabtwin estimate``, and in ``grabtwin live``;
+commissioned on a log of the machine by grabtwin.assist.sensor_commissioning),
 and the swing damped through the slew valve (grabtwin.assist.damping, with
 its baselines in grabtwin.assist.shaping and grabtwin.assist.pressure_pid,
 all run in the full twin by grabtwin.assist.closed_loop, its gains tuned

@@ -145,10 +145,13 @@ class DampingController:
     damping, within the valve's range. Never reads grab_x/y/z."""
 
     def __init__(self, datasheet: Datasheet, settings: DampingSettings, *, frequency_map=None,
-                 estimator_settings: EstimatorSettings = EstimatorSettings()):
+                 estimator_settings: EstimatorSettings = EstimatorSettings(), commissioning=None):
+        """``commissioning``: the soft sensor's, on a machine
+        (grabtwin.assist.sensor_commissioning; in the twin, none: its map is
+        the twin's own)."""
         self.datasheet = datasheet
         self.settings = settings
-        self._estimator = SwingEstimator(datasheet, frequency_map, estimator_settings)
+        self._estimator = SwingEstimator(datasheet, frequency_map, estimator_settings, commissioning=commissioning)
         # The command that gives a tip velocity is set at no load: a constant of the machine.
         self._idle_gain = valve_flow_gain_rad_s(datasheet, 0.0, 0.0, 1.0)
         self.reset()

@@ -37,6 +37,7 @@ from grabtwin.assist.estimator import (
     SwingEstimator,
     is_moving,
 )
+from grabtwin.assist.sensor_commissioning import SensorCommissioning
 from grabtwin.io.datasheet import Datasheet
 from grabtwin.io.machine_log import MachineLog
 from grabtwin.model.parameters import mechanical_model
@@ -75,9 +76,11 @@ def degraded_pressures(log: MachineLog, *, noise_pa: float = 2e5, offset_pa: flo
 
 
 def estimate_log(datasheet: Datasheet, log: MachineLog, *, frequency_map: SwingFrequencyMap | None = None,
-                 settings: EstimatorSettings = EstimatorSettings()) -> dict[str, np.ndarray]:
-    """The estimate at every row of ``log``: ``time`` and ESTIMATE_COLUMNS."""
-    estimator = SwingEstimator(datasheet, frequency_map, settings)
+                 settings: EstimatorSettings = EstimatorSettings(),
+                 commissioning: SensorCommissioning | None = None) -> dict[str, np.ndarray]:
+    """The estimate at every row of ``log``: ``time`` and ESTIMATE_COLUMNS;
+    ``commissioning``: the sensor's (grabtwin.assist.sensor_commissioning)."""
+    estimator = SwingEstimator(datasheet, frequency_map, settings, commissioning=commissioning)
     names = [n for n in INPUT_COLUMNS if log.has(n)]
     data = [np.asarray(log[n], dtype=float).tolist() for n in names]
     times = np.asarray(log.time, dtype=float)

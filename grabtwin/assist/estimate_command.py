@@ -22,6 +22,11 @@ def register(sub) -> None:
                    help="the estimate (CSV, or Parquet by the .parquet suffix)")
     p.add_argument("--modes", type=Path, default=None, metavar="DIR",
                    help="a frequency map written by grabtwin modes (default: built from the datasheet)")
+    p.add_argument("--commission", type=Path, action="append", default=[], metavar="LOG",
+                   help="a commissioning log of this machine (repeatable; not the log estimated): per plane the "
+                        "length its free swing adds to the twin's pendulum corrects the swing frequency and, "
+                        "where it has grab sensors, the pressure's phase against the swing is taken from it "
+                        "(grabtwin.assist.sensor_commissioning)")
     p.add_argument("--check", action="store_true",
                    help="exit 1 when the error exceeds the tolerances (needs grab_x/y in the log)")
     p.set_defaults(func=cmd_estimate)
@@ -29,6 +34,7 @@ def register(sub) -> None:
 
 def cmd_estimate(args) -> int:
     from grabtwin.assist.estimate import estimate_log, swing_errors
+    from grabtwin.assist.sensor_commissioning import commission_sensor
     from grabtwin.cli_args import EXIT_FAILED, EXIT_OK, BadInput
     from grabtwin.io.datasheet import load_datasheet
     from grabtwin.io.machine_log import read_log, write_log
@@ -42,7 +48,14 @@ def cmd_estimate(args) -> int:
     if args.check and not has_truth:
         raise BadInput(f"{args.log}: --check needs the grab's sensors (columns grab_x, grab_y)")
     frequency_map = None if args.modes is None else SwingFrequencyMap.load(args.modes)
-    estimate = estimate_log(ds, log, frequency_map=frequency_map)
+    commissioning = None
+    if args.commission:
+        try:
+            commissioning = commission_sensor(ds, [read_log(path) for path in args.commission], frequency_map)
+        except ValueError as exc:
+            raise BadInput(str(exc)) from None
+        print(f"commissioned on {len(args.commission)} log(s): {commissioning.summary()}")
+    estimate = estimate_log(ds, log, frequency_map=frequency_map, commissioning=commissioning)
     columns = {"time": estimate["time"]}
     for name in ("slew_angle", "luff_angle", "cable_length"):
         columns[name] = log[name]
@@ -55,7 +68,9 @@ def cmd_estimate(args) -> int:
     errors = swing_errors(ds, log, estimate)
     report = args.out.with_suffix(".json")
     tmp = report.with_name(report.name + ".tmp")
-    tmp.write_text(json.dumps({"log": str(args.log), "datasheet": str(args.datasheet), **errors}, indent=2))
+    tmp.write_text(json.dumps({"log": str(args.log), "datasheet": str(args.datasheet),
+                               "commissioning": None if commissioning is None else commissioning.as_dict(), **errors},
+                              indent=2))
     os.replace(tmp, report)
     print(f"{'plane':<11} {'phase':<11} {'rms err':>8} {'phase':>8} {'amp':>6}")
     for plane, phases in errors["phases"].items():

@@ -22,9 +22,11 @@ one sample at a time, as it runs live:
    measured signal. The frequencies are the twin's at the present cable
    length and luff with the joints locked (the measured motion is the
    input, so the drives' yield is in it): a map built from the datasheet,
-   or one given. The amplitude thus comes from the machine's kinematics and
-   the twin's geometry, not from a pressure gain: the twin's gain is 1.3-4x
-   the machine's.
+   or one given; commissioned on a log of the machine, each plane's
+   frequency is the twin's with the length the machine's swing adds to its
+   pendulum (grabtwin.assist.sensor_commissioning). The amplitude thus
+   comes from the machine's kinematics and the twin's geometry, not from a
+   pressure gain: the twin's gain is 1.3-4x the machine's.
 
 2. **The pressures correct it** (where the free swing's phase and decay come
    from). Per plane an extended Kalman filter carries the swing (x, v), its
@@ -36,9 +38,10 @@ one sample at a time, as it runs live:
    and held: the machine's own gain and the phase lag of Δp_slew behind the
    swing (12-18 degrees on the samples: slew-ring friction) are learned, not
    assumed. The luff piston pressure follows the radial swing with no lag
-   (within 2 degrees on the samples): only its magnitude is learned, so the
-   radial frequency error of the twin (0.7-1.5 % on the samples) does not
-   leak into the coefficients.
+   (within 1.3 degrees on the samples): only its magnitude is learned, so
+   the radial frequency error of the twin (0.7-1.5 % on the samples) does
+   not leak into the coefficients, and the phase the model has gathered by
+   then is turned out of the swing the pressure takes over.
 
 While a joint moves, the pressure carries the drive's own load (inertia,
 friction) far above the swing's part: the estimate in a slew is the
@@ -50,6 +53,7 @@ README ("Reading the swing from the pressures").
 
 from __future__ import annotations
 
+import cmath
 import math
 from dataclasses import dataclass, field
 from typing import Mapping
@@ -57,6 +61,7 @@ from typing import Mapping
 import numpy as np
 import scipy.linalg
 
+from grabtwin.assist.sensor_commissioning import SensorCommissioning
 from grabtwin.io.datasheet import Datasheet
 from grabtwin.model.parameters import MechanicalModel, mechanical_model
 from grabtwin.twin.swing_modes import SwingFrequencyMap, ideal_drives, linear_swing_modes, plane_system
@@ -227,13 +232,11 @@ class _PlaneFilter:
     periods after the swing was excited, the kinematic model trusted for
     the amplitude; then held."""
 
-    def __init__(self, w0: float, zeta: float, sign: float, settings: EstimatorSettings,
-                 in_phase: bool = False):
+    def __init__(self, w0: float, zeta: float, settings: EstimatorSettings, pressure_phase_rad: float | None = None):
         self.settings = settings
-        self.in_phase = in_phase
+        self.pressure_phase_rad = pressure_phase_rad
         self.w0 = w0
         self.zeta = zeta
-        self.sign = sign
         self.s = np.array([0.0, 0.0, w0, 0.0])
         self.P = np.diag([1e-6, 1e-6, (settings.frequency_prior * w0) ** 2, 0.0])
         self.coefficients: tuple[float, float] | None = None
@@ -274,15 +277,19 @@ class _PlaneFilter:
             return
         a, b, c, e = np.linalg.lstsq(self._normal, self._rhs, rcond=None)[0]
         kappa = complex(a, b)
-        if self.in_phase:
-            # This plane's pressure follows the swing with no lag of its own
-            # (the luff piston pressure: within 2 degrees on the samples), so
-            # only the magnitude is learned, which the model's phase drift
-            # before and in the window does not touch; the phase is the
-            # high-pass's lead.
-            lead = self.highpass.phase_rad(self.s[2])
-            magnitude = abs(kappa) * self.sign
-            kappa = complex(magnitude * math.cos(lead), magnitude * math.sin(lead))
+        if self.pressure_phase_rad is not None:
+            # The pressure's phase against the swing is known (the luff
+            # piston pressure has none of its own: within 1.3 degrees of the
+            # swing's on the samples), so only its magnitude is learned, which
+            # the model's phase error does not touch; the phase is the known
+            # one plus the high-pass's lead. What the fit's phase differs by
+            # is the model's phase error over the window: turned out of the
+            # swing the pressure takes over.
+            known = cmath.rect(abs(kappa), self.pressure_phase_rad + self.highpass.phase_rad(self.s[2]))
+            swing = complex(x, -v) * (kappa / known)
+            x, v = swing.real, -swing.imag
+            self.s[0], self.s[1] = x, v * self.w0
+            kappa = known
         self.coefficients = (kappa.real, kappa.imag)
         # From here the pressure corrects the swing: start it from the
         # model's state, a few per cent of the amplitude uncertain (its
@@ -314,6 +321,15 @@ class _PlaneFilter:
         self.s[2] = min(max(self.s[2], 0.5 * self.w0), 2.0 * self.w0)
 
 
+def sensor_map(datasheet: Datasheet, model: MechanicalModel) -> SwingFrequencyMap:
+    """The frequency map the estimator runs on when it is given none. The
+    joints' measured motion is the model's input, so its frequencies are the
+    swing's with the tip moved as measured: the joints locked (the drives'
+    yield shows in the angles)."""
+    cable = datasheet.cable
+    return SwingFrequencyMap.build(model, None, cable_range_m=(cable.length_min_m, cable.length_max_m))
+
+
 def is_moving(settings: EstimatorSettings, slew_rate: float, luff_rate: float, valve_slew: float = math.nan,
               valve_luff: float = math.nan) -> bool:
     """Whether the joints are being moved: a rate above the threshold, or an
@@ -332,9 +348,10 @@ class SwingEstimator:
 
     def __init__(self, datasheet: Datasheet, frequency_map: SwingFrequencyMap | None = None,
                  settings: EstimatorSettings = EstimatorSettings(), *, cable_length_m: float | None = None,
-                 luff_rad: float | None = None):
+                 luff_rad: float | None = None, commissioning: SensorCommissioning | None = None):
         self.datasheet = datasheet
         self.settings = settings
+        self.commissioning = commissioning
         self._map = frequency_map
         self._cable0 = cable_length_m
         self._luff0 = luff_rad
@@ -360,19 +377,20 @@ class SwingEstimator:
         self._model = model
         self._geometry = _Geometry(model.pivot_radius_m, model.boom_length_m)
         if self._map is None:
-            # The joints' measured motion is the model's input, so its
-            # frequencies are the swing's with the tip moved as measured:
-            # the joints locked (the drives' yield shows in the angles).
-            self._map = SwingFrequencyMap.build(model, None, cable_range_m=(ds.cable.length_min_m,
-                                                                             ds.cable.length_max_m))
+            self._map = sensor_map(ds, model)
         drives = ideal_drives(ds, model, luff)
         modes = linear_swing_modes(model, luff, cable_m, drives=drives)
         self._gamma = participation(ds, model, luff, cable_m)
         f_t, f_r = self._map.at(cable_m, luff)
+        commissioning = self.commissioning
+        if commissioning is not None:
+            f_t, f_r = commissioning.frequencies_hz(f_t, f_r)
         for plane, f in zip(PLANES, (f_t, f_r)):
             zeta = max(modes.first(plane).damping_ratio, 0.0)
-            self._filters[plane] = _PlaneFilter(TWO_PI * f, zeta, PRESSURE_SIGN[plane], self.settings,
-                                                in_phase=plane == "radial" and self.settings.radial_in_phase)
+            phase = None
+            if plane == "radial" and self.settings.radial_in_phase:
+                phase = 0.0 if PRESSURE_SIGN[plane] > 0 else math.pi
+            self._filters[plane] = _PlaneFilter(TWO_PI * f, zeta, self.settings, phase)
 
     @property
     def model(self) -> MechanicalModel | None:

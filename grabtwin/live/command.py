@@ -74,6 +74,10 @@ def register(sub) -> None:
                    help="a damping file (grabtwin tune's DIR/damping.toml): run the swing damping controller on "
                         "the streamed samples and publish its slew valve command as valve_slew_command "
                         "(the samples need the operator's valve_slew)")
+    p.add_argument("--commission", type=Path, action="append", default=[], metavar="LOG",
+                   help="a commissioning log of this machine (repeatable): the soft sensor takes its swing "
+                        "length per plane from it (grabtwin.assist.sensor_commissioning), as grabtwin estimate "
+                        "--commission does")
     add_replay_arguments(p)
     p.set_defaults(func=cmd_live)
 
@@ -87,6 +91,7 @@ def cmd_live(args) -> int:
     options = LiveOptions(
         listen=args.listen, out_dir=args.out, publish=args.publish, publish_rate_hz=args.publish_rate,
         stale_after_s=args.stale_after, duration_s=args.duration, twin=replay_options(args), damping=args.damping,
+        commission=tuple(args.commission),
     )
     # In this thread (run_live's loop runs in it: it steps the twin), before
     # the runtime starts, so the threads it starts are pinned with it and

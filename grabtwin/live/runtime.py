@@ -73,6 +73,10 @@ class LiveOptions:
     # controller runs on the streamed samples, as it would on the machine, and
     # its slew valve command is published as valve_slew_command.
     damping: Path | None = None
+    # Commissioning logs of this machine: the soft sensor (and the damping
+    # controller's) takes its swing length from them
+    # (grabtwin.assist.sensor_commissioning).
+    commission: tuple[Path, ...] = ()
 
 
 class _Clock:
@@ -257,7 +261,7 @@ class _LiveTwin:
     module's docstring for why not beside the stepping)."""
 
     def __init__(self, ds: Datasheet, options: ReplayOptions, first: Sample, recorder: Recorder,
-                 between=lambda: None, damping=None):
+                 between=lambda: None, damping=None, commissioning=None):
         """``between()`` is called between the parts of the build: the loop
         does not take datagrams meanwhile, and the kernel's buffer holds only
         a few thousand (the receiver's queue holds many more)."""
@@ -289,7 +293,7 @@ class _LiveTwin:
             locked = SwingFrequencyMap.build(model, None, cable_range_m=(ds.cable.length_min_m,
                                                                          ds.cable.length_max_m))
             between()
-            self.estimator = SwingEstimator(ds, locked)
+            self.estimator = SwingEstimator(ds, locked, commissioning=commissioning)
             self.estimate: SwingEstimate | None = None
             # The damping controller reads the machine's samples, not the
             # twin's: it is what would run on the machine, beside the twin.
@@ -392,11 +396,17 @@ def run_live(ds: Datasheet, options: LiveOptions, *, stop: threading.Event | Non
     overruns: they measure the build, once, not the twin keeping up."""
     stop = stop or threading.Event()
     _prepare(options.twin)
+    commissioning = None
+    if options.commission:  # a bad log fails here, before anything listens
+        from grabtwin.assist.sensor_commissioning import commission_sensor
+        from grabtwin.io.machine_log import read_log
+
+        commissioning = commission_sensor(ds, [read_log(path) for path in options.commission])
     damping = None
     if options.damping is not None:  # a bad file fails here, before anything listens
         from grabtwin.assist.damping import DampingController
 
-        damping = DampingController.from_file(options.damping)
+        damping = DampingController.from_file(options.damping, commissioning=commissioning)
     clock = _Clock()
     recorder = Recorder(options.out_dir)  # first: it refuses a directory that holds a recording
     try:
@@ -440,7 +450,7 @@ def run_live(ds: Datasheet, options: LiveOptions, *, stop: threading.Event | Non
                     if live is None:
                         build_start = clock.now()
                         live = _LiveTwin(ds, options.twin, sample, recorder, between=receiver.take_waiting,
-                                         damping=damping)
+                                         damping=damping, commissioning=commissioning)
                     # After the build: the real-time factor is the stepping's, not the start-up's.
                     t_start = clock.now()
                     live.advance(sample)  # its observer records the simulated rows
