@@ -24,9 +24,9 @@ def register(sub) -> None:
                    help="a frequency map written by grabtwin modes (default: built from the datasheet)")
     p.add_argument("--commission", type=Path, action="append", default=[], metavar="LOG",
                    help="a commissioning log of this machine (repeatable; not the log estimated): per plane the "
-                        "length its free swing adds to the twin's pendulum corrects the swing frequency and, "
-                        "where it has grab sensors, the pressure's phase against the swing is taken from it "
-                        "(grabtwin.assist.sensor_commissioning)")
+                        "length its free swing adds to the twin's pendulum corrects the swing frequency at every "
+                        "cable length (grabtwin.assist.sensor_commissioning; read on its grab sensors where it "
+                        "has them, else on its pressures)")
     p.add_argument("--check", action="store_true",
                    help="exit 1 when the error exceeds the tolerances (needs grab_x/y in the log)")
     p.set_defaults(func=cmd_estimate)

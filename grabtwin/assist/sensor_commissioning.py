@@ -108,8 +108,8 @@ def _free_swing_point(log: MachineLog, inside: np.ndarray) -> tuple[float, float
 
 
 def measure(datasheet, log: MachineLog, frequency_map) -> list[LogSwing]:
-    """What one log's free swing shows against ``frequency_map`` (the one
-    the estimator runs on), per plane it shows. A log with no free swing is
+    """What one log's free swing shows against ``frequency_map`` (which
+    map: commission_sensor), per plane it shows. A log with no free swing is
     an error naming it."""
     columns = dict(log.columns)
     try:
