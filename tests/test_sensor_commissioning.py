@@ -152,6 +152,19 @@ def test_a_log_without_a_free_swing_is_refused_by_name(ballpark, tmp_path):
         commission_sensor(ballpark, [read_log(still)])
 
 
+def test_a_map_that_does_not_reach_the_logs_rope_is_refused(ballpark):
+    """Against a given map (grabtwin estimate --modes) the log's rope length
+    must lie on its grid: the map would clamp, and the length be wrong."""
+    from grabtwin.twin.swing_modes import SwingFrequencyMap
+
+    model = mechanical_model(ballpark, 12.0)
+    short = SwingFrequencyMap.build(model, None, cable_range_m=(8.0, 15.0), lengths=3, luffs=2)
+    with pytest.raises(ValueError, match=r"sample-01-slew90-L05.csv: its free swing at 5 m of rope lies outside "
+                                         r"the frequency map's cable lengths 8-15 m"):
+        commission_sensor(ballpark, [read_log(LOGS["01"])], short)
+    assert commission_sensor(ballpark, [read_log(LOGS["02"])], short).tangential_length_m is not None
+
+
 def test_cli_commission(tmp_path):
     out = tmp_path / "est.csv"
     done = subprocess.run([*CLI, "estimate", str(BALLPARK), str(LOGS["02"]), "--out", str(out), "--check",

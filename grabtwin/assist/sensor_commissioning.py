@@ -123,6 +123,12 @@ def measure(datasheet, log: MachineLog, frequency_map) -> list[LogSwing]:
     t = np.asarray(log.time, dtype=float)
     inside = (t >= segment[0]) & (t <= segment[1])
     cable, luff = _free_swing_point(log, inside)
+    lengths = frequency_map.cable_lengths_m
+    if not lengths[0] <= cable <= lengths[-1]:
+        # The map clamps outside its grid (the live path needs it to); a
+        # length measured against the clamped figure would be wrong.
+        raise ValueError(f"{log.source}: its free swing at {cable:g} m of rope lies outside the frequency map's "
+                         f"cable lengths {lengths[0]:g}-{lengths[-1]:g} m")
     twin = dict(zip(PLANES, frequency_map.at(cable, luff)))
     g = datasheet.machine.gravity_m_s2
     out = []
