@@ -106,8 +106,9 @@ def test_the_samples_swing_a_constant_length_longer_than_the_ballpark_twin(ballp
 
 def test_without_grab_sensors_the_pressures_commission_it(ballpark, tmp_path):
     """A log with no grab sensors: the length from Δp_slew's and the luff
-    piston pressure's free swing, within 0.05 m of the grab sensors' (their
-    frequencies differ by 0.21 % and 0.06 % on sample-01)."""
+    piston pressure's free swing, within 0.05 m of the grab sensors'
+    (measured +0.045 and +0.011 m on sample-01, whose pressures oscillate
+    0.21 % and 0.06 % slower than the grab)."""
     log = read_log(LOGS["01"])
     bare = tmp_path / "bare.csv"
     write_log(bare, {k: v for k, v in log.columns.items() if not k.startswith("grab_")})

@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from grabtwin.assist.estimator import SwingEstimate, SwingEstimator
+from grabtwin.assist.estimator import SwingEstimate, SwingEstimator, sensor_map
 from grabtwin.io.datasheet import Datasheet
 from grabtwin.live.protocol import RECV_BUFFER_BYTES, Sample, StreamGate, encode_result
 from grabtwin.live.recorder import Recorder
@@ -290,8 +290,7 @@ class _LiveTwin:
             between()
             self.frequencies = SwingFrequencyMap.for_twin(ds, model, luff0, options)
             between()
-            locked = SwingFrequencyMap.build(model, None, cable_range_m=(ds.cable.length_min_m,
-                                                                         ds.cable.length_max_m))
+            locked = sensor_map(ds, model)
             between()
             self.estimator = SwingEstimator(ds, locked, commissioning=commissioning)
             self.estimate: SwingEstimate | None = None

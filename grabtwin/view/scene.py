@@ -30,8 +30,8 @@ PATH_COLOUR = (200, 40, 40)
 GROUND_COLOUR = (170, 174, 180)
 # The ground is a grid of lines, not a surface: a software renderer (SwiftShader)
 # shades every pixel a surface covers, and a 60 m box under the machine made a
-# frame cost it 46 ms of CPU; with the lines a frame costs 20 (BENCHMARKS.md,
-# the view).
+# frame cost it 42-51 ms of CPU; with the lines a frame costs 20-21 ms
+# (BENCHMARKS.md, the view).
 GROUND_HALF_M = 30.0
 GROUND_STEP_M = 5.0
 GROUND_CENTRE = (5.0, 0.0)  # under the boom's reach
