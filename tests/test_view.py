@@ -30,7 +30,7 @@ LOG = SAMPLE_DIR / "sample-01-slew90-L05.csv"
 CLI = [sys.executable, "-m", "grabtwin.cli"]
 SCREENSHOT = Path(__file__).resolve().parents[1] / "docs" / "images" / "view.png"
 VIEWPORT = {"width": 1500, "height": 1100}
-STREAM_SPEED = "3"  # the slew starts 3.5 s into the sample: about a second after the stream
+STREAM_SPEED = "2"  # the slew starts 3.5 s into the sample; the 80 s log streams for 40 s
 FREE_SWING_BY_S = 55.0
 
 
@@ -205,12 +205,16 @@ def live_session(browser, tmp_path_factory):
         first = wait_for(page, lambda v: v.get("status") == "ok" and v.get("time", 0) > 0.5, what="status ok")
         seen["first"] = first
         mark("first")
+        # The readouts come before the screenshots: a screenshot in software GL
+        # took 12 s on a loaded CI host, long enough for the stream to end.
+        seen["second"] = wait_for(page, lambda v: v.get("time", 0) > first["time"] + 2.0, what="the time advance")
+        seen["late"] = wait_for(page, lambda v: v.get("time", 0) > seen["second"]["time"], what="a later update")
+        mark("second")
         canvas, swing = scene_canvas(page), page.locator("text=swing [m]").locator("xpath=..")
         seen["scene_a"], seen["swing_plot_a"] = crops(page, canvas, swing)
         time.sleep(1.5)  # mid-slew: the grab swings, the traces grow
         seen["scene_b"], seen["swing_plot_b"] = crops(page, canvas, swing)
-        seen["second"] = readout(page)
-        mark("second")
+        mark("crops")
         # The "software WebGL" (SwiftShader) notice: true, and not for the README.
         # Closed in the page itself: a playwright click waits for navigations
         # that the click may schedule, and timed out on a loaded machine.
@@ -218,7 +222,6 @@ def live_session(browser, tmp_path_factory):
         time.sleep(0.5)
         SCREENSHOT.parent.mkdir(parents=True, exist_ok=True)
         page.screenshot(path=str(SCREENSHOT))
-        seen["late"] = readout(page)
         seen["spectrum"] = spectrum_drawn(page, readout(page)["freq_tangential"])
         mark("screenshot")
         # The slew ends at 21.5 s of the log: by 55 s the spectrum's window
