@@ -311,6 +311,9 @@ def test_datasheet_reader_raises_only_datasheet_errors(scratch, data):
         for section, keys in PLAUSIBLE_BOUNDS.items():
             for key, (low, high, _) in keys.items():
                 value = getattr(getattr(ds, section), key)
+                if value is None:  # an optional key whose absence is its meaning (a rigid boom)
+                    assert (section, key) == ("boom", "lateral_stiffness_n_m")
+                    continue
                 assert low <= (len(value) if isinstance(value, str) else value) <= high, (section, key)
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import tomllib
 from pathlib import Path
 
@@ -75,15 +76,37 @@ def test_every_bundled_sample_loads_with_its_values(path):
     assert type(ds.cable.ropes) is int and type(ds.slew_drive.motors) is int
 
 
+# Keys grabtwin adds to the shared contract (docs/spec/datasheet.md says so),
+# optional, their absence meaning something: the shared sample has none.
+GRABTWIN_KEYS = {("boom", "lateral_stiffness_n_m")}
+
+
 def test_dataclass_fields_are_the_toml_keys_verbatim():
-    # The sample lists every key of the spec, so the dataclasses must match it
-    # key for key and in order.
+    # The sample lists every key of the shared spec, so the dataclasses must
+    # match it key for key and in order, grabtwin's own keys after them.
     raw = sample_mapping()
     ds = load_datasheet(SAMPLE)
     sections = [f.name for f in dataclasses.fields(Datasheet) if f.name != "source"]
     assert sections == list(raw)
     for section in sections:
-        assert [f.name for f in dataclasses.fields(getattr(ds, section))] == list(raw[section])
+        fields = [f.name for f in dataclasses.fields(getattr(ds, section))]
+        ours = [k for k in fields if (section, k) in GRABTWIN_KEYS]
+        assert fields == list(raw[section]) + ours
+        assert all(getattr(getattr(ds, section), k) is None for k in ours)
+
+
+def test_a_lateral_boom_stiffness_loads_saves_and_stays_out_when_absent(tmp_path):
+    ds = load_datasheet(write(tmp_path, with_key("boom", "lateral_stiffness_n_m", 3.2e5)))
+    assert ds.boom.lateral_stiffness_n_m == 3.2e5
+    save_datasheet(ds, tmp_path / "again.toml")
+    assert load_datasheet(tmp_path / "again.toml") == dataclasses.replace(ds, source=str(tmp_path / "again.toml"))
+    rigid = load_datasheet(SAMPLE)
+    save_datasheet(rigid, tmp_path / "rigid.toml")
+    assert "lateral_stiffness_n_m" not in (tmp_path / "rigid.toml").read_text()
+    assert "boom.lateral_stiffness_n_m" not in flat_values(rigid)
+    assert with_values(rigid, {"boom.lateral_stiffness_n_m": 4e5}).boom.lateral_stiffness_n_m == 4e5
+    with pytest.raises(DatasheetError, match=r"\[boom\] lateral_stiffness_n_m: must be at least 1000 N/m"):
+        load_datasheet(write(tmp_path, with_key("boom", "lateral_stiffness_n_m", 3.2)))
 
 
 def test_optional_keys_get_the_spec_defaults(tmp_path):
@@ -414,7 +437,8 @@ def spec_bounds() -> dict[str, tuple[float, float, str]]:
 
 def test_every_key_has_bounds_and_the_spec_states_the_same():
     raw = sample_mapping()
-    assert BOUNDED == [(s, k) for s in raw for k in raw[s]]  # every key, in datasheet order
+    # every key, in datasheet order (grabtwin's own at the end of their section)
+    assert BOUNDED == [(s, k) for s in raw for k in [*raw[s], *(k for t, k in sorted(GRABTWIN_KEYS) if t == s)]]
     stated = spec_bounds()
     assert list(stated) == [f"{s}.{k}" for s, k in BOUNDED]
     for section, key in BOUNDED:
@@ -427,7 +451,8 @@ def test_spec_copy_only_extends_the_shared_contract():
     # The shared contract (shared/spec/) lies beside the checkout where there is one.
     shared = Path(__file__).resolve().parents[2] / "shared" / "spec" / "datasheet.md"
     ours = SPEC.read_text(encoding="utf-8")
-    contract = ours.split("\n## Plausibility bounds (grabtwin)", 1)[0]
+    # grabtwin's own sections, each headed "... (grabtwin)", follow the contract.
+    contract = re.split(r"\n## [^\n]*\(grabtwin\)\n", ours, maxsplit=1)[0]
     if shared.is_file():
         assert contract == shared.read_text(encoding="utf-8")
     assert "## Sections and keys" in contract
@@ -446,7 +471,7 @@ def _too_high(section: str, key: str):
     low, high, _ = PLAUSIBLE_BOUNDS[section][key]
     if section == "machine" and key == "name":
         return "x" * (int(high) + 1)
-    if isinstance(sample_mapping()[section][key], int) or key in ("ropes", "motors", "cylinders"):
+    if key in ("ropes", "motors", "cylinders") or isinstance(sample_mapping()[section].get(key), int):
         return int(high) + 1
     return high * 10.0
 

@@ -11,6 +11,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from grabtwin.io.datasheet import with_values
 from grabtwin.model.parameters import (
     ModelOptions,
     luff_inertia_about_pivot_kg_m2,
@@ -75,13 +76,17 @@ def ds():
 @pytest.mark.parametrize("backend", ["pybullet", "mujoco"])
 @pytest.mark.parametrize("segments", [1, 3])
 @pytest.mark.parametrize("hoist", [False, True], ids=["hold-length", "hoisting"])
-def test_compiled_loop_is_bit_identical_to_the_python_loop(ds, backend, segments, hoist):
+@pytest.mark.parametrize("boom", ["rigid", "compliant"])
+def test_compiled_loop_is_bit_identical_to_the_python_loop(ds, backend, segments, hoist, boom):
     assert kernel.compiled_library() is not None  # gcc is here: the loop must build
+    if boom == "compliant":
+        ds = with_values(ds, {"boom.lateral_stiffness_n_m": 3.2e5})
     n = 1500
     refs, counts = _refs(n, hoist), _counts(n)
     py, c = _setup(ds, backend, segments), _setup(ds, backend, segments)
     assert IdealLoop.available(c[0], TorqueDrive(c[1]), TorqueDrive(c[2]))
     assert c[0]._bending == (segments >= 2)
+    assert (c[0].i_lateral >= 0) == (boom == "compliant")
     loop = IdealLoop(c[0], TorqueDrive(c[1]), TorqueDrive(c[2]))
     rows_py, rows_c = np.empty((counts.sum(), 10)), np.full((counts.sum(), 10), np.nan)
     cuts = [0, 1, 700, 1100, n]  # call boundaries, one of a single step
@@ -100,6 +105,8 @@ def test_compiled_loop_is_bit_identical_to_the_python_loop(ds, backend, segments
     np.testing.assert_array_equal(py[0].grab_com(), c[0].grab_com())
     if hoist:
         assert c[0].paid_out_m < 15.0 - 1.1
+    if boom == "compliant":  # the slewing carriage bent the boom: the spring was in the loop
+        assert abs(sp.q[py[0].i_lateral]) > 1e-4  # 1.6e-3 rad: the tip 29 mm aside
     # Switching loops at a call boundary changes nothing either.
     more = _refs(n + 400, hoist)[n:].copy()
     extra_py, extra_c = np.empty((80, 10)), np.empty((80, 10))

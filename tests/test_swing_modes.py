@@ -91,12 +91,12 @@ def _duration_s(paid_out_m: float) -> float:
 
 
 @functools.cache
-def free_swing(backend: str, cable_length_m: float, luff_deg: float) -> dict[str, tuple[float, float]]:
+def free_swing(backend: str, cable_length_m: float, luff_deg: float, ds=DS) -> dict[str, tuple[float, float]]:
     """The twin's own free swing on the validation rig with the ideal drives'
     PIDs instead of the rig's 20 Hz hold, deflected in both planes at once
     (they decouple for small motion)."""
     luff = math.radians(luff_deg)
-    drives = ideal_drives(DS, mechanical_model(DS, cable_length_m), luff)
+    drives = ideal_drives(ds, mechanical_model(ds, cable_length_m), luff)
 
     def slew(twin):
         return TorqueDrive(Pid(drives.slew, twin.timestep_s))
@@ -104,7 +104,7 @@ def free_swing(backend: str, cable_length_m: float, luff_deg: float) -> dict[str
     def luff_drive(twin):
         return TorqueDrive(Pid(drives.luff, twin.timestep_s))
 
-    rec = run_rig(DS, cable_length_m, Pose(luff, swing_rad=(AMPLITUDE_RAD, AMPLITUDE_RAD)), backend=backend,
+    rec = run_rig(ds, cable_length_m, Pose(luff, swing_rad=(AMPLITUDE_RAD, AMPLITUDE_RAD)), backend=backend,
                   duration_s=_duration_s(cable_length_m), timestep_s=DT, options=ModelOptions(),
                   slew=slew, luff=luff_drive, sample_every=10)
     return _fit(rec.time_s, rec.grab_com_m, cable_length_m)
@@ -140,11 +140,15 @@ def hoisted_free_swing(backend: str, built_m: float, paid_out_m: float, luff_deg
     return _fit(np.array(times), np.array(coms), paid_out_m)
 
 
-def _linear(cable_length_m: float, luff_deg: float, *, built_m: float | None = None, model=None):
-    model = mechanical_model(DS, cable_length_m if built_m is None else built_m) if model is None else model
+def _linear(cable_length_m: float, luff_deg: float, *, built_m: float | None = None, model=None, ds=DS):
+    model = mechanical_model(ds, cable_length_m if built_m is None else built_m) if model is None else model
     luff = math.radians(luff_deg)
-    modes = linear_swing_modes(model, luff, cable_length_m, drives=ideal_drives(DS, model, luff))
+    modes = linear_swing_modes(model, luff, cable_length_m, drives=ideal_drives(ds, model, luff))
     return {p: modes.first(p) for p in PLANES}
+
+
+# The samples' split of the radial and tangential swing (m g / k ~ 0.35 m).
+COMPLIANT = with_values(DS, {"boom.lateral_stiffness_n_m": 3.2e5})
 
 
 # -- against the twin's own free swing -----------------------------------------------
@@ -161,6 +165,55 @@ def test_first_swing_modes_match_the_twins_free_swing(backend, cable_length_m, l
         # The drives' damping of the swing (>= 0, tests/test_passivity.py):
         # the damped eigenproblem has it.
         assert linear[plane].damping_ratio == pytest.approx(zeta, abs=ZETA_TOL), plane
+
+
+@pytest.mark.parametrize("cable_length_m, luff_deg", [(5.0, 55.0), (40.0, 75.0)])
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_a_boom_that_bends_sideways_slows_the_tangential_swing_as_the_engines_swing(backend, cable_length_m,
+                                                                                  luff_deg):
+    # Measured f_linear / f_free_swing - 1 within 1.6e-6 on both engines.
+    fitted = free_swing(backend, cable_length_m, luff_deg, COMPLIANT)
+    linear = _linear(cable_length_m, luff_deg, ds=COMPLIANT)
+    rigid = _linear(cable_length_m, luff_deg)
+    for plane in PLANES:
+        f, zeta = fitted[plane]
+        assert linear[plane].freq_hz == pytest.approx(f, rel=FREQ_TOL), plane
+        assert linear[plane].damping_ratio == pytest.approx(zeta, abs=ZETA_TOL), plane
+    # Only the tangential swing leans on the boom sideways: 1.9 % slower at
+    # 5 m, 0.4 % at 40 m; the radial one is the rigid boom's.
+    assert linear["radial"].freq_hz == rigid["radial"].freq_hz
+    assert linear["tangential"].freq_hz < (0.999 if cable_length_m > 20 else 0.985) * rigid["tangential"].freq_hz
+
+
+def _added_length_per_compliance(ds, k: float, cable_length_m: float = 5.0) -> float:
+    """How much longer the tangential pendulum gets (g / w^2, locked joints)
+    per m g / k of the boom's sideways give under the hanging weight."""
+    luff = math.radians(64.0)
+    rigid = mechanical_model(ds, cable_length_m)
+    f0 = linear_swing_modes(rigid, luff, drives=None).first("tangential").freq_hz
+    model = mechanical_model(with_values(ds, {"boom.lateral_stiffness_n_m": k}), cable_length_m)
+    f = linear_swing_modes(model, luff, drives=None).first("tangential").freq_hz
+    added = ds.machine.gravity_m_s2 * (1.0 / (2 * math.pi * f) ** 2 - 1.0 / (2 * math.pi * f0) ** 2)
+    return added / (hanging_mass_kg(rigid) * ds.machine.gravity_m_s2 / k)
+
+
+def test_a_stiff_boom_adds_the_series_spring_to_the_pendulum():
+    # A point mass on a string whose top sits on a spring k: 1 / w^2 =
+    # l / g + m / k, the pendulum longer by m g / k. The twin's, with the
+    # boom stiff (its own inertia and gravity's pull on it out of play):
+    # measured 1 - 9e-6.
+    from grabtwin.validation.cases import point_like
+
+    assert _added_length_per_compliance(point_like(DS), 1e9) == pytest.approx(1.0, abs=1e-4)
+    # The sample's grab hangs by its top and rocks: the tip's give reaches
+    # the swing through the first mode's participation (0.929 at 5 m),
+    # the same at any stiffness while the boom is stiff, ...
+    stiff = _added_length_per_compliance(DS, 1e9)
+    assert 0.90 < stiff < 0.95
+    assert _added_length_per_compliance(DS, 1e8) == pytest.approx(stiff, rel=2e-4)
+    # ... and 3.9 % more at 3.2e5 N/m, where the boom's mode (1.7 Hz) is no
+    # longer far above the swing's (0.16 Hz) and gravity softens the hinge.
+    assert _added_length_per_compliance(DS, 3.2e5) == pytest.approx(1.039 * stiff, rel=5e-3)
 
 
 @pytest.mark.parametrize("backend", BACKENDS)

@@ -85,6 +85,16 @@ def test_closed_forms_reduce_to_their_limits():
 
     assert list(ref.string_and_body_hz(5.0, 1e4, 3.0, 2e4, g)) == pytest.approx(
         swing_frequencies_hz(HangingGrab(5.0, 0.0, 1e4, 3.0, 2e4, g), 2), rel=1e-12)
+    # Pendulum on a boom hinged sideways: a massless boom is the pendulum on
+    # a spring K / a^2 in series, a stiff one the simple pendulum; the boom's
+    # own mode tends to sqrt(K / J) on a long pendulum, whose mass hangs
+    # still above its own swing frequency.
+    f1, _ = ref.pendulum_on_hinged_boom_hz(1e-9, 1e8, 18.0, 1e4, 9.0, g)
+    assert 2 * math.pi * f1 == pytest.approx(1 / math.sqrt(9.0 / g + 1e4 * 18.0**2 / 1e8), rel=1e-9)
+    f1, _ = ref.pendulum_on_hinged_boom_hz(1e6, 1e15, 18.0, 1e4, 9.0, g)
+    assert f1 == pytest.approx(ref.simple_pendulum_hz(9.0, g), rel=1e-6)
+    _, f2 = ref.pendulum_on_hinged_boom_hz(1e6, 1e8, 18.0, 1e4, 1e6, g)
+    assert 2 * math.pi * f2 == pytest.approx(math.sqrt(1e8 / 1e6), rel=1e-5)
     # Bar with end mass: Rayleigh's m/3 for a light bar.
     assert ref.bar_with_end_mass_hz(1e7, 10.0, 1e4) == pytest.approx(
         math.sqrt(1e7 / (1e4 + 10.0 / 3.0)) / (2 * math.pi), rel=1e-7)

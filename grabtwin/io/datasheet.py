@@ -8,7 +8,8 @@ file are reported together, one per line):
 - every key not marked optional is required; optional keys get the spec
   defaults (gravity_m_s2 9.81, slew_friction_nm 0, slew_damping_nm_s 0,
   com_from_pivot_m length_m / 2, mech_efficiency 1, leakage_m3_s_pa 0,
-  tank_pressure_pa 0, valve_time_constant_s 0.05, inertia_scale 1);
+  tank_pressure_pa 0, valve_time_constant_s 0.05, inertia_scale 1), except
+  lateral_stiffness_n_m, whose absence means a rigid boom (None);
 - numbers are TOML integers or floats (a bool or a string is not a number),
   the integer keys (ropes, motors, cylinders) must be TOML integers >= 1;
 - every number is finite and positive, except: slew_friction_nm,
@@ -85,6 +86,9 @@ class Boom:
     pivot_height_m: float
     luff_min_deg: float
     luff_max_deg: float
+    # Sideways force at the tip per metre of sideways tip deflection; None:
+    # rigid (the key left out).
+    lateral_stiffness_n_m: float | None = None
 
 
 @dataclass(frozen=True)
@@ -173,6 +177,11 @@ def _pos(default: Any = None) -> _Key:
     return _Key("float", "positive", default)
 
 
+def _absent(section: Mapping[str, Any]) -> None:
+    """An optional key whose absence means something (a rigid boom), not a number."""
+    return None
+
+
 def _half_length(section: Mapping[str, Any]) -> float | None:
     length = section.get("length_m")
     return None if length is None else length / 2.0
@@ -196,6 +205,7 @@ _SCHEMA: dict[str, tuple[type, dict[str, _Key]]] = {
         "pivot_height_m": _pos(),
         "luff_min_deg": _pos(),
         "luff_max_deg": _pos(),
+        "lateral_stiffness_n_m": _pos(_absent),
     }),
     "cable": (Cable, {
         "ropes": _Key("int", "count"),
@@ -283,6 +293,9 @@ PLAUSIBLE_BOUNDS: Mapping[str, Mapping[str, tuple[float, float, str]]] = Mapping
         # 90" (the cross-check) says what is wrong with a vertical boom.
         "luff_min_deg": (0.1, 90.0, "deg"),
         "luff_max_deg": (0.1, 90.0, "deg"),
+        # 3 EI / L^3 of a boom: a light 40 m lattice boom (EI ~ 1e8 N.m^2)
+        # is ~5e3 N/m, a stiff 10 m box boom (EI ~ 1e10) ~3e7.
+        "lateral_stiffness_n_m": (1e3, 1e9, "N/m"),
     }),
     "cable": MappingProxyType({
         "ropes": (1, 16, "ropes"),                   # a DWHG hangs its grab on 1 ... 4
@@ -518,7 +531,9 @@ def load_datasheet(path: str | Path) -> Datasheet:
 
 
 def _as_mapping(ds: Datasheet) -> dict[str, dict[str, Any]]:
-    return {name: dataclasses.asdict(getattr(ds, name)) for name in _SCHEMA}
+    # An optional key left out (None) stays out: its absence is its value.
+    return {name: {k: v for k, v in dataclasses.asdict(getattr(ds, name)).items() if v is not None}
+            for name in _SCHEMA}
 
 
 def save_datasheet(ds: Datasheet, path: str | Path) -> None:
@@ -555,7 +570,7 @@ def with_values(ds: Datasheet, changes: Mapping[str, float | int | str]) -> Data
         elif section not in mapping:
             problems.append(_problem(ds.source, section, key,
                                      f"unknown section in '{dotted}' (known: {', '.join(_SCHEMA)})", value))
-        elif key not in mapping[section]:
+        elif key not in _SCHEMA[section][1]:
             problems.append(_problem(ds.source, section, key, f"unknown key '{dotted}'", value))
         else:
             mapping[section][key] = value

@@ -36,13 +36,24 @@ def default_segments(cable_length_m: float) -> int:
 # (c * dt / I_segment = 2 * zeta * omega * dt, far below 2).
 DEFAULT_BENDING_DAMPING_RATIO = 0.02
 
+# Structural damping of the boom's sideways bending, as the damping ratio of
+# the boom on its lateral spring alone: welded steel structures lie between
+# a few tenths of a per cent and about 2 %; 1 % is an assumption, not a
+# measurement. The boom's own mode sits at 1-3 Hz, far above the swing, so
+# the figure barely reaches the pendulum; without any, that mode would ring
+# forever.
+BOOM_LATERAL_DAMPING_RATIO = 0.01
+
 
 @dataclass(frozen=True)
 class ModelOptions:
-    """Numerical choices of the rope discretisation (not machine data)."""
+    """Modelling choices that are not machine data: the rope's discretisation
+    and the damping of what the datasheet gives no damping for."""
 
     segments: int | None = None  # None: default_segments(cable length)
     bending_damping_ratio: float = DEFAULT_BENDING_DAMPING_RATIO
+    # Only where the datasheet gives the boom a lateral stiffness.
+    boom_damping_ratio: float = BOOM_LATERAL_DAMPING_RATIO
 
     def __post_init__(self) -> None:
         if self.segments is not None and (not isinstance(self.segments, int) or self.segments < 1):
@@ -51,6 +62,8 @@ class ModelOptions:
             raise ValueError(
                 f"bending_damping_ratio: must be finite and >= 0 (got {self.bending_damping_ratio!r})"
             )
+        if not (self.boom_damping_ratio >= 0.0 and math.isfinite(self.boom_damping_ratio)):
+            raise ValueError(f"boom_damping_ratio: must be finite and >= 0 (got {self.boom_damping_ratio!r})")
 
 
 @dataclass(frozen=True)
@@ -101,6 +114,17 @@ class MechanicalModel:
     grab_size_m: tuple[float, float, float]  # thickness (x, radial), width (y), height (z)
     slew_friction_nm: float
     slew_damping_nm_s: float
+    # The boom bending sideways, lumped as a hinge at the pivot about the
+    # boom's own z axis (in the luff plane, across the boom) with a torsion
+    # spring: the tip moves tangentially by boom_length_m per radian. None:
+    # a rigid boom, no such joint.
+    boom_lateral_stiffness_nm_rad: float | None = None
+    boom_lateral_damping_nm_s: float = 0.0
+
+    @property
+    def boom_lateral_inertia_kg_m2(self) -> float:
+        """The boom about its lateral hinge (the pivot, its own z axis)."""
+        return self.boom.inertia.izz + self.boom.mass_kg * self.boom.com_m[0] ** 2
 
     @property
     def rope_mass_kg(self) -> float:
@@ -194,6 +218,13 @@ def mechanical_model(
     i_seg = seg.inertia.ixx + seg_mass * (0.5 * seg_len) ** 2
     c_bend = 2.0 * options.bending_damping_ratio * omega_seg * i_seg
 
+    # A sideways tip force F deflects the tip by F / k_tip; through the
+    # hinge at the pivot that is a torsion spring k_tip * L^2.
+    lateral = None if b.lateral_stiffness_n_m is None else b.lateral_stiffness_n_m * b.length_m**2
+    lateral_inertia = boom.inertia.izz + boom.mass_kg * boom.com_m[0] ** 2  # as boom_lateral_inertia_kg_m2
+    lateral_damping = 0.0 if lateral is None else 2.0 * options.boom_damping_ratio * math.sqrt(
+        lateral * lateral_inertia)
+
     return MechanicalModel(
         gravity_m_s2=g,
         upper_carriage=upper,
@@ -215,6 +246,8 @@ def mechanical_model(
         grab_size_m=(gr.thickness_m, gr.width_m, gr.height_m),
         slew_friction_nm=uc.slew_friction_nm,
         slew_damping_nm_s=uc.slew_damping_nm_s,
+        boom_lateral_stiffness_nm_rad=lateral,
+        boom_lateral_damping_nm_s=lateral_damping,
     )
 
 

@@ -21,13 +21,19 @@ from __future__ import annotations
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
-from grabtwin.model.parameters import Body, MechanicalModel
+from grabtwin.model.parameters import Body, Inertia, MechanicalModel
 
 SLEW = "slew"
 LUFF = "luff"
+BOOM_LATERAL = "boom_lateral"
 STRETCH = "rope_stretch"
 HOOK = "grab_hook"
 GRAB_LINK = "grab"
+BOOM_ROOT = "boom_root"
+# The link between the luff and the lateral hinge: it only turns with the
+# luff (no degree of freedom of its own, so no stiff mode), and 1 kg, 1 kg m^2
+# are a millionth of the boom's, below what any figure of the twin resolves.
+BOOM_ROOT_BODY = Body(1.0, (0.0, 0.0, 0.0), Inertia(1.0, 1.0, 1.0))
 
 
 def rope_joint_names(model: MechanicalModel) -> list[str]:
@@ -105,13 +111,22 @@ def urdf_string(model: MechanicalModel, name: str = "dwhg") -> str:
         boom, (0.5 * model.boom_length_m, 0, 0), (0, 1.5707963267948966, 0), "cylinder",
         radius=0.3, length=model.boom_length_m,
     )
+    compliant = model.boom_lateral_stiffness_nm_rad is not None
     _joint(
-        robot, LUFF, "revolute", "upper_carriage", "boom",
+        robot, LUFF, "revolute", "upper_carriage", BOOM_ROOT if compliant else "boom",
         (model.pivot_radius_m, 0.0, model.pivot_height_m), axis=(0, -1, 0),
         # The datasheet's luff range is the machine's, the limits here only
         # keep a diverging controller from folding the boom over.
         limit={"lower": -0.1, "upper": 1.6, "effort": 1e12, "velocity": 10.0},
     )
+    if compliant:
+        # The luff turns a small body at the pivot, and the boom hinges on
+        # it sideways (its own z axis: the tip moves across the luff plane);
+        # the twin applies the spring (grabtwin.twin.forces).
+        root = ET.SubElement(robot, "link", name=BOOM_ROOT)
+        _inertial(root, BOOM_ROOT_BODY)
+        _joint(robot, BOOM_LATERAL, "revolute", BOOM_ROOT, "boom", (0.0, 0.0, 0.0), axis=(0, 0, 1),
+               limit={"lower": -0.2, "upper": 0.2, "effort": 1e12, "velocity": 10.0})
 
     names = rope_joint_names(model)
     parent, origin = "boom", (model.boom_length_m, 0.0, 0.0)

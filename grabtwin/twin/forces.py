@@ -30,6 +30,13 @@ def slew_resistance_nm(rate_rad_s: float, friction_nm: float, damping_nm_s: floa
     return -friction_nm * math.tanh(rate_rad_s / FRICTION_SMOOTHING_RAD_S) - damping_nm_s * rate_rad_s
 
 
+def boom_lateral_torque_nm(angle_rad: float, rate_rad_s: float, stiffness_nm_rad: float,
+                           damping_nm_s: float) -> float:
+    """The boom's sideways bending (its lumped hinge at the pivot): spring and
+    structural damper, pulling it back straight."""
+    return -stiffness_nm_rad * angle_rad - damping_nm_s * rate_rad_s
+
+
 # Bending is rotation about the joint's x and y; z is the rope's own axis.
 # Twist is left undamped: a rope segment's polar inertia is tiny (1e-3 kg m^2),
 # and a damper on it would be stiff enough to break an explicit step.

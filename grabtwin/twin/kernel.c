@@ -21,6 +21,7 @@ enum {
     D_FRICTION, D_DAMPING, D_SMOOTHING, D_L0, D_K0, D_REST, D_STIFFNESS, D_CABLE,
     D_KP_S, D_KI_S, D_KD_S, D_DT_S, D_INT_S, D_G_S,
     D_KP_L, D_KI_L, D_KD_L, D_DT_L, D_INT_L, D_G_L,
+    D_K_LAT, D_C_LAT,
     D_COUNT
 };
 
@@ -31,6 +32,7 @@ enum {
 typedef struct {
     double friction, damping, smoothing, l0, k0, rest, stiffness, cable;
     double kp_s, ki_s, kd_s, dt_s, int_s, g_s, kp_l, ki_l, kd_l, dt_l, int_l, g_l;
+    double k_lat, c_lat;
 } params;
 
 static void load(params *p, const double *d)
@@ -41,6 +43,7 @@ static void load(params *p, const double *d)
     p->g_s = d[D_G_S];
     p->kp_l = d[D_KP_L]; p->ki_l = d[D_KI_L]; p->kd_l = d[D_KD_L]; p->dt_l = d[D_DT_L]; p->int_l = d[D_INT_L];
     p->g_l = d[D_G_L];
+    p->k_lat = d[D_K_LAT]; p->c_lat = d[D_C_LAT];
 }
 
 static void store(const params *p, double *d)
@@ -69,8 +72,9 @@ static void paid_out(params *p, double length)
     }
 }
 
-/* Twin.step's scalar efforts (forces.slew_resistance_nm, forces.rope_axial_force_n) */
-static void efforts(const params *p, double *e, int n, int i_s, int i_l, int i_x,
+/* Twin.step's scalar efforts (forces.slew_resistance_nm, forces.rope_axial_force_n,
+ * forces.boom_lateral_torque_nm where i_b >= 0) */
+static void efforts(const params *p, double *e, int n, int i_s, int i_l, int i_x, int i_b,
                     double tau_s, double tau_l, const double *q, const double *qd)
 {
     for (int j = 0; j < n; j++)
@@ -78,6 +82,8 @@ static void efforts(const params *p, double *e, int n, int i_s, int i_l, int i_x
     e[i_s] = tau_s + (-p->friction * tanh(qd[i_s] / p->smoothing) - p->damping * qd[i_s]);
     e[i_l] = tau_l;
     e[i_x] = -p->stiffness * (q[i_x] - p->rest);
+    if (i_b >= 0)
+        e[i_b] = -p->k_lat * q[i_b] - p->c_lat * qd[i_b];
 }
 
 static double *record(double *out, long count, const double *q, const double *qd, int i_s, int i_l, int i_x,
@@ -108,7 +114,7 @@ enum {
     B_JOINT_STATE, B_JOINT_STATE_MULTI, B_LINK_STATE, B_STATUS_TYPE, B_COUNT
 };
 
-/* ints: body, n_scalar, n_spherical, bending, i_slew, i_luff, i_stretch, grab_link,
+/* ints: body, n_scalar, n_spherical, bending, i_slew, i_luff, i_stretch, i_lateral (-1: none), grab_link,
  *       state_ok (status type of an actual-state reply),
  *       joint[n_scalar], u[n_scalar], bjoint[n_spherical], bu[n_spherical]
  * Returns the number of steps taken (n on success), or -(1 + step) on an
@@ -117,8 +123,8 @@ long grabtwin_bullet_run(void *const *fn, void *sm, const int *ints, double *dpa
                          const double *refs, const int64_t *counts, double *out, long n)
 {
     const int body = ints[0], ns = ints[1], nb = ints[2], bending = ints[3];
-    const int i_s = ints[4], i_l = ints[5], i_x = ints[6], grab = ints[7], state_ok = ints[8];
-    const int *joint = ints + 9, *u = joint + ns, *bjoint = u + ns, *bu = bjoint + nb;
+    const int i_s = ints[4], i_l = ints[5], i_x = ints[6], i_b = ints[7], grab = ints[8], state_ok = ints[9];
+    const int *joint = ints + 10, *u = joint + ns, *bjoint = u + ns, *bu = bjoint + nb;
     params p;
     double q[MAX_SCALAR], qd[MAX_SCALAR], e[MAX_SCALAR], omega[3 * MAX_SPHERICAL], torque[3];
     double buf[64], link[64];
@@ -161,7 +167,7 @@ long grabtwin_bullet_run(void *const *fn, void *sm, const int *ints, double *dpa
             }
         }
         paid_out(&p, r[4]);
-        efforts(&p, e, ns, i_s, i_l, i_x, tau_s, tau_l, q, qd);
+        efforts(&p, e, ns, i_s, i_l, i_x, i_b, tau_s, tau_l, q, qd);
         cmd = ((fn_h_hii)fn[B_CONTROL_INIT])(sm, body, 1 /* CONTROL_MODE_TORQUE */);
         for (int j = 0; j < ns; j++)
             ((fn_i_hid)fn[B_SET_FORCE])(cmd, u[j], e[j]);
@@ -191,7 +197,7 @@ fail:
 
 typedef void (*fn_mj)(const void *, void *);
 
-/* ints: n_scalar, n_spherical, bending, i_slew, i_luff, i_stretch, grab_body,
+/* ints: n_scalar, n_spherical, bending, i_slew, i_luff, i_stretch, i_lateral (-1: none), grab_body,
  *       qpos_adr[n_scalar], dof_adr[n_scalar], ball_dof_adr[3 n_spherical]
  * arrays: qpos, qvel, qfrc_applied, xipos of the mjData. */
 long grabtwin_mujoco_run(void *mj_step, void *mj_kinematics, const void *m, void *d, double *const *arrays, const int *ints,
@@ -199,8 +205,8 @@ long grabtwin_mujoco_run(void *mj_step, void *mj_kinematics, const void *m, void
                          double *out, long n)
 {
     const int ns = ints[0], nb = ints[1], bending = ints[2];
-    const int i_s = ints[3], i_l = ints[4], i_x = ints[5], grab = ints[6];
-    const int *sq = ints + 7, *sv = sq + ns, *bv = sv + ns;
+    const int i_s = ints[3], i_l = ints[4], i_x = ints[5], i_b = ints[6], grab = ints[7];
+    const int *sq = ints + 8, *sv = sq + ns, *bv = sv + ns;
     const double *qpos = arrays[0], *qvel = arrays[1];
     double *qfrc = arrays[2];
     const double *xipos = arrays[3];
@@ -231,7 +237,7 @@ long grabtwin_mujoco_run(void *mj_step, void *mj_kinematics, const void *m, void
             }
         }
         paid_out(&p, r[4]);
-        efforts(&p, e, ns, i_s, i_l, i_x, tau_s, tau_l, q, qd);
+        efforts(&p, e, ns, i_s, i_l, i_x, i_b, tau_s, tau_l, q, qd);
         for (int j = 0; j < ns; j++)
             qfrc[sv[j]] = e[j];
         if (bending)

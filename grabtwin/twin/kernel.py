@@ -51,7 +51,7 @@ OUT_WIDTH = 10
 # Order of the double parameters in kernel.c (enum D_*).
 (_D_FRICTION, _D_DAMPING, _D_SMOOTHING, _D_L0, _D_K0, _D_REST, _D_STIFFNESS, _D_CABLE,
  _D_KP_S, _D_KI_S, _D_KD_S, _D_DT_S, _D_INT_S, _D_G_S, _D_KP_L, _D_KI_L, _D_KD_L, _D_DT_L, _D_INT_L, _D_G_L,
- _D_COUNT) = range(21)
+ _D_K_LAT, _D_C_LAT, _D_COUNT) = range(23)
 
 _BULLET_FUNCTIONS = (
     "b3InitStepSimulationCommand", "b3SubmitClientCommandAndWaitStatus", "b3JointControlCommandInit2",
@@ -211,11 +211,13 @@ class IdealLoop:
         self._d[_D_FRICTION], self._d[_D_DAMPING] = m.slew_friction_nm, m.slew_damping_nm_s
         self._d[_D_SMOOTHING] = forces.FRICTION_SMOOTHING_RAD_S
         self._d[_D_L0], self._d[_D_K0] = m.cable_length_m, m.axial_stiffness_n_m
+        if twin.i_lateral >= 0:
+            self._d[_D_K_LAT], self._d[_D_C_LAT] = m.boom_lateral_stiffness_nm_rad, m.boom_lateral_damping_nm_s
         self._coef = np.ascontiguousarray(twin._bend_coef, dtype=float).reshape(-1).copy()
         if len(self._coef) == 0:
             self._coef = np.zeros(1)
         bending = int(twin._bending)
-        head = [twin.i_slew, twin.i_luff, twin.i_stretch]
+        head = [twin.i_slew, twin.i_luff, twin.i_stretch, twin.i_lateral]
         if b.name == "mujoco":
             import mujoco
 

@@ -3,7 +3,7 @@ force laws, behind one object.
 
 ``Twin.step(slew_effort, luff_effort)`` advances the mechanics by one timestep
 with the drive efforts given and everything passive (rope elasticity,
-bending damping, slew friction) added by the twin, so that no backend is ever
+bending damping, slew friction, the boom's lateral spring) added by the twin, so that no backend is ever
 asked to model anything on its own.
 """
 
@@ -18,7 +18,7 @@ import numpy as np
 from grabtwin.backends.base import Backend, JointState
 from grabtwin.io.datasheet import Datasheet
 from grabtwin.model.parameters import MechanicalModel, ModelOptions, mechanical_model
-from grabtwin.model.urdf import GRAB_LINK, LUFF, SLEW, STRETCH, rope_joint_names, write_urdf
+from grabtwin.model.urdf import BOOM_LATERAL, GRAB_LINK, LUFF, SLEW, STRETCH, rope_joint_names, write_urdf
 from grabtwin.twin import forces
 
 BACKENDS = ("pybullet", "mujoco")
@@ -103,6 +103,8 @@ class Twin:
         self.i_slew = layout.scalar_index(SLEW)
         self.i_luff = layout.scalar_index(LUFF)
         self.i_stretch = layout.scalar_index(STRETCH)
+        # -1: a rigid boom, no lateral hinge.
+        self.i_lateral = -1 if self.model.boom_lateral_stiffness_nm_rad is None else layout.scalar_index(BOOM_LATERAL)
         rope = rope_joint_names(self.model)
         # Bending damping acts between segments: rope_1 .. rope_{N-1}.
         mask = np.array([1.0 if n in rope[1:] else 0.0 for n in layout.spherical])
@@ -154,6 +156,10 @@ class Twin:
         e[self.i_stretch] = forces.rope_axial_force_n(
             state.q[self.i_stretch], self.stretch_rest_m, self.stiffness_n_m
         )
+        if self.i_lateral >= 0:
+            e[self.i_lateral] = forces.boom_lateral_torque_nm(
+                state.q[self.i_lateral], state.qd[self.i_lateral], m.boom_lateral_stiffness_nm_rad,
+                m.boom_lateral_damping_nm_s)
         if self._bending:
             np.multiply(self._bend_coef, state.omega, out=self._bend_torque)
             self.backend.apply(e, self._bend_torque)

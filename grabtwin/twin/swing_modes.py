@@ -125,7 +125,7 @@ class PlaneSystem:
     # Horizontal displacement of the grab's centre of mass per unit of each
     # coordinate (in the plane): normalises the mode shapes.
     grab_row: np.ndarray = field(repr=False)
-    kinds: tuple[str, ...]  # per coordinate: 'drive', 'swing' or 'bounce'
+    kinds: tuple[str, ...]  # per coordinate: 'drive', 'swing', 'bounce' or 'boom'
 
 
 @dataclass(frozen=True, eq=False)
@@ -193,8 +193,10 @@ def plane_system(model: MechanicalModel, plane: str, luff_rad: float, cable_leng
     ch = _hanging(model, plane, stretch)
     n = len(ch.lengths)
     radial = plane == "radial"
-    # Coordinates: the joint, the link angles, and (radial) the stretch joint.
-    dim = 1 + n + (1 if radial else 0)
+    lateral = not radial and model.boom_lateral_stiffness_nm_rad is not None
+    # Coordinates: the joint, the link angles, and (radial) the stretch joint
+    # or (tangential, a compliant boom) the boom's lateral hinge.
+    dim = 1 + n + (1 if radial or lateral else 0)
     # Tip displacement per unit joint angle, horizontal in the plane and vertical.
     if radial:
         hx, hz = -model.boom_length_m * math.sin(luff_rad), model.boom_length_m * math.cos(luff_rad)
@@ -210,6 +212,8 @@ def plane_system(model: MechanicalModel, plane: str, luff_rad: float, cable_leng
     above = np.arange(n)[None, :] < ch.link[:, None]
     h[:, 1:1 + n] = np.where(above, ch.lengths[None, :], 0.0)
     h[np.arange(nb), 1 + ch.link] = ch.depth
+    if lateral:
+        h[:, -1] = model.boom_length_m  # the hinge moves the tip across the boom
     v = np.zeros((nb, dim))
     v[:, 0] = hz
     if radial:
@@ -244,14 +248,29 @@ def plane_system(model: MechanicalModel, plane: str, luff_rad: float, cable_leng
         # tanh(w / w_s) ~ w / w_s: the carriage's rate during a swing of a
         # few centimetres is ~1e-4 rad/s, inside the regularisation band.
         damp[0, 0] = model.slew_damping_nm_s + model.slew_friction_nm / FRICTION_SMOOTHING_RAD_S
+        if lateral:
+            # The boom turning about its own z axis (across the luff plane)
+            # while the carriage slews: its CoM moves sideways by r_com dpsi
+            # + x_com dphi, and its angular velocity about z_b is cos(beta)
+            # dpsi + dphi.
+            x_com = b.com_m[0]
+            mass[0, -1] += b.mass_kg * r_com * x_com + b.inertia.izz * c
+            mass[-1, 0] = mass[0, -1]
+            mass[-1, -1] += model.boom_lateral_inertia_kg_m2
+            # The spring less gravity: turning about the tilted z_b lowers the
+            # boom's CoM and the tip (with all it carries) by x s phi^2 / 2.
+            stiff[-1, -1] = model.boom_lateral_stiffness_nm_rad - grav * s * (
+                b.mass_kg * x_com + m_hang * model.boom_length_m)
+            damp[-1, -1] = model.boom_lateral_damping_nm_s
     # Bending damping acts on the relative rate of consecutive rope links
     # (joints rope_1 .. rope_{N-1}); not at the sheave, not at the hook.
     for j in range(1, model.segments):
         i0, i1 = j, j + 1  # coordinates of links j-1 and j
         damp[np.ix_((i0, i1), (i0, i1))] += model.bending_damping_nm_s * np.array([[1.0, -1.0], [-1.0, 1.0]])
     joint = "luff" if radial else "slew"
-    names = [joint] + [f"rope_{j}" for j in range(n - 1)] + ["grab"] + (["rope_stretch"] if radial else [])
-    kinds = ["drive"] + ["swing"] * n + (["bounce"] if radial else [])
+    extra = ["rope_stretch"] if radial else (["boom_lateral"] if lateral else [])
+    names = [joint] + [f"rope_{j}" for j in range(n - 1)] + ["grab"] + extra
+    kinds = ["drive"] + ["swing"] * n + (["bounce"] if radial else (["boom"] if lateral else []))
     if drives is None:
         keep = slice(1, None)
         return PlaneSystem(plane, tuple(names[keep]), mass[keep, keep], damp[keep, keep], stiff[keep, keep],
@@ -262,7 +281,7 @@ def plane_system(model: MechanicalModel, plane: str, luff_rad: float, cable_leng
 
 # -- modes ------------------------------------------------------------------------
 
-KINDS = ("drive", "swing", "bounce")
+KINDS = ("drive", "swing", "bounce", "boom")
 
 
 @dataclass(frozen=True)
@@ -271,8 +290,8 @@ class SwingMode:
 
     ``kind`` says where the mode's potential energy sits: 'swing' (gravity on
     the rope and grab: the pendulum modes, the rope's string modes above
-    them), 'drive' (the PID and the joint) or 'bounce' (the ropes' axial
-    spring). ``order`` counts the modes of one kind and plane from 1, by
+    them), 'drive' (the PID and the joint), 'bounce' (the ropes' axial
+    spring) or 'boom' (the boom's lateral spring, where it has one). ``order`` counts the modes of one kind and plane from 1, by
     frequency. ``shape`` holds the complex amplitude of each coordinate (rad,
     m for the stretch joint) for 1 m of the grab CoM's horizontal swing (the
     grab's displacement is then real: phases are relative to it);

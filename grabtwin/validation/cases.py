@@ -694,6 +694,97 @@ def _slewing_swing(ctx: CaseContext) -> list[Row]:
     return rows
 
 
+
+# --- 8. the boom bending sideways --------------------------------------------------
+
+
+BOOM_LENGTHS_M = (5.0, 20.0)
+# Sideways tip stiffness of the case's boom: what the samples' split between
+# the radial and the tangential swing implies (m g / k ~ 0.35 m, spec copy of
+# the datasheet format, "Keys grabtwin adds").
+BOOM_LATERAL_STIFFNESS_N_M = 3.2e5
+# Measured errors, both engines alike: swing -1.75e-5 (5 m), -2.3e-6 (20 m),
+# the budget's sum to 3.2e-6 (idealisation -7e-7 .. +9e-6, hold -7.4e-6 ..
+# -2.6e-6, amplitude -6.3e-6). Tolerance 1e-4, as the simple pendulum's:
+# 5.7x the largest. The boom's own mode: -3.4e-4 (5 m), -4.6e-4 (20 m)
+# against budgets of -2.3e-4 and -2.7e-4 (the hold's yield -1.9e-4 .. -2e-4,
+# the light rope -4e-5 .. -8e-5): the engines put it 1.1e-4 .. 2e-4 below the
+# twin's linear model, independent of the hold (20, 40, 80 Hz) and of the
+# step (0.5 ms, 1 ms), not explained. It is checked for existing where the
+# model puts it, to 1e-3 (2.2x the largest); the swing is what the twin is for.
+BOOM_TOLERANCE = 1e-4
+BOOM_MODE_TOLERANCE = 1e-3
+
+
+def lateral_boom(ds: Datasheet) -> Datasheet:
+    return with_values(ds, {"boom.lateral_stiffness_n_m": BOOM_LATERAL_STIFFNESS_N_M})
+
+
+def _hold_gains(model: MechanicalModel):
+    """The rig's PD holds (grabtwin.validation.rig.PdHold at HOLD_HZ) as the
+    linear model's drives."""
+    from grabtwin.twin.controller import PidGains
+    from grabtwin.twin.swing_modes import IdealDrives
+
+    w = 2.0 * math.pi * HOLD_HZ
+
+    def pd(inertia: float) -> PidGains:
+        return PidGains(kp=inertia * w * w, ki=0.0, kd=2.0 * inertia * w)
+
+    return IdealDrives(pd(slew_inertia_about_axis_kg_m2(model, LUFF_RAD)), pd(luff_inertia_about_pivot_kg_m2(model)))
+
+
+def _boom_lateral(ctx: CaseContext) -> list[Row]:
+    from grabtwin.twin.swing_modes import linear_swing_modes
+
+    ds = lateral_boom(point_like(ctx.datasheet))
+    g = ds.machine.gravity_m_s2
+    rows = []
+    for length in BOOM_LENGTHS_M:
+        model = mechanical_model(ds, length, UNDAMPED)
+        hg = hanging_grab(model, "tangential")
+        ell = hg.rope_length_m + hg.com_below_attachment_m
+        b = model.boom
+        carried = model.rope_mass_kg + model.grab.mass_kg
+        # The hinge's stiffness: the spring less gravity on the tilted boom
+        # and on what its tip carries (both sink as it turns about z_b).
+        hinge = model.boom_lateral_stiffness_nm_rad - g * math.sin(LUFF_RAD) * (
+            b.mass_kg * b.com_m[0] + carried * model.boom_length_m)
+        f_ref = ref.pendulum_on_hinged_boom_hz(model.boom_lateral_inertia_kg_m2, hinge, model.boom_length_m,
+                                               hg.grab_mass_kg, ell, g)
+        # The twin's own linear model with the carriage locked: what the
+        # light rope and the small grab inertia move against the point mass.
+        locked = linear_swing_modes(model, LUFF_RAD, drives=None)
+        twin_linear = (locked.first("tangential").freq_hz, locked.of("tangential", "boom")[0].freq_hz)
+        # The rig's 40 Hz hold on the slew, in the same linear model: the
+        # boom's own mode leans on the carriage, which the hold lets yield.
+        held = linear_swing_modes(model, LUFF_RAD, drives=_hold_gains(model))
+        twin_held = (held.first("tangential").freq_hz, held.of("tangential", "boom")[0].freq_hz)
+        measured: list[dict[str, float]] = [{}, {}]
+        dt = timestep_s(model)
+        for backend in ctx.backends:
+            fits, dt = _held_swing(ds, length, "tangential", backend, f_ref, hook_factor=0.0)
+            for k in range(2):
+                measured[k][backend] = _nearest(fits, f_ref[k]).frequency_hz
+        label = f"L = {length:g} m, k = {BOOM_LATERAL_STIFFNESS_N_M:g} N/m"
+        for k, name in enumerate(("swing", "boom's own mode")):
+            terms = {
+                "idealisation (light rope, small grab inertia; the twin's linear model)": twin_linear[k] / f_ref[k] - 1,
+                "hold compliance (the twin's linear model with the hold)": twin_held[k] / twin_linear[k] - 1,
+                **_amplitude_budget(k),
+                "time step": symplectic_shift(f_ref[k], dt),
+            }
+            if k == 0:
+                rows.append(Row("boom_lateral", label, name, "Hz", f_ref[k], measured[k], BOOM_TOLERANCE,
+                                budget=terms, extra={"f_rigid_boom_hz": ref.simple_pendulum_hz(ell, g),
+                                                     "timestep_s": dt}))
+            else:
+                # Not a budget: these terms leave 1.1e-4 .. 2e-4 unexplained
+                # (BOOM_TOLERANCE's note), so they are reported, not summed.
+                rows.append(Row("boom_lateral", label, name, "Hz", f_ref[k], measured[k], BOOM_MODE_TOLERANCE,
+                                extra={**terms, "timestep_s": dt}))
+    return rows
+
 # --- the registry -------------------------------------------------------------------
 
 
@@ -759,6 +850,17 @@ CASES: tuple[Case, ...] = (
          "budget as the simple pendulum's (-2e-5 .. -4e-6, plus <= 1.5e-5 of mode-amplitude coupling not "
          "modelled); measured <= 3.5e-5; tolerance 3x.",
          _slewing_swing),
+    Case("boom_lateral", "Swing on a boom that bends sideways (point-like grab)",
+         "the point mass on its string hung from a boom turning sideways on a hinge with a torsion spring: "
+         "J l w^4 - (K l + g (J + m a^2)) w^2 + K g = 0, K the spring k L_boom^2 less gravity on the tilted boom",
+         "linearised Lagrange equations of the two-degree-of-freedom system "
+         "(grabtwin.validation.references.pendulum_on_hinged_boom_hz); Den Hartog, Mechanical Vibrations, ch. 3",
+         BOOM_TOLERANCE,
+         "swing: budget idealisation -7e-7 .. +9e-6 (the twin's own linear model, light rope), hold (the same "
+         "model with the rig's 40 Hz hold) <= 7.4e-6, amplitude 6.3e-6; measured <= 1.75e-5; tolerance 5.7x. "
+         "The boom's own mode: measured <= 4.6e-4 against a budget of <= 2.7e-4, 2e-4 unexplained; checked "
+         "to 1e-3.",
+         _boom_lateral),
 )
 
 CASE_NAMES: tuple[str, ...] = tuple(c.name for c in CASES)

@@ -29,6 +29,35 @@ def pendulum_amplitude_shift(amplitude_rad: float) -> float:
     return -amplitude_rad**2 / 16.0
 
 
+
+def pendulum_on_hinged_boom_hz(boom_inertia_kg_m2: float, hinge_stiffness_nm_rad: float, boom_length_m: float,
+                               mass_kg: float, length_m: float, gravity_m_s2: float) -> tuple[float, float]:
+    """Point mass m on a massless string of length l hung from the tip of a
+    boom that turns sideways on a hinge (inertia J about it, torsion spring
+    K, the tip a = boom length from it): the swing and the boom's own mode.
+
+    With the hinge angle phi (the tip moves a phi) and the string angle
+    theta from the vertical, the linearised Lagrange equations are
+
+        (J + m a^2) phi'' + m a l theta'' + K phi     = 0
+        m a l phi''       + m l^2 theta'' + m g l theta = 0
+
+    and the frequency equation, quadratic in w^2,
+
+        J l w^4 - (K l + g (J + m a^2)) w^2 + K g = 0
+
+    (with J -> 0 the swing is the pendulum on a spring of K / a^2 in series,
+    1 / w^2 = l / g + m a^2 / K; K -> inf the simple pendulum). K is the
+    hinge's whole stiffness, gravity's part on the tilted boom included."""
+    j, k, a, m, l, g = boom_inertia_kg_m2, hinge_stiffness_nm_rad, boom_length_m, mass_kg, length_m, gravity_m_s2
+    qa = j * l
+    qb = k * l + g * (j + m * a * a)
+    qc = k * g
+    disc = math.sqrt(qb * qb - 4.0 * qa * qc)
+    w1_sq = 2.0 * qc / (qb + disc)  # the smaller root without cancellation
+    w2_sq = (qb + disc) / (2.0 * qa)
+    return math.sqrt(w1_sq) / TWO_PI, math.sqrt(w2_sq) / TWO_PI
+
 def string_and_body_hz(string_m: float, mass_kg: float, com_below_m: float, inertia_kg_m2: float,
                        gravity_m_s2: float) -> tuple[float, float]:
     """Rigid body (mass M, inertia I about its CoM, CoM c below the hook) on

@@ -35,7 +35,7 @@ from grabtwin.model.urdf import HOOK, STRETCH
 from grabtwin.twin.core import Actuator, SteppingCore
 from grabtwin.twin.machine import Twin
 
-UNDAMPED = ModelOptions(bending_damping_ratio=0.0)
+UNDAMPED = ModelOptions(bending_damping_ratio=0.0, boom_damping_ratio=0.0)
 
 
 def _quat_xy(about_x: float, about_y: float) -> tuple[float, float, float, float]:
