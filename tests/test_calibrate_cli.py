@@ -67,8 +67,9 @@ def test_bad_input_exits_2_with_one_line(case, tmp_path, capsys, factor_file):
         "runs 0": ([DS, LOG, "--runs", "0"], "--runs must be >= 1 (got 0)"),
         "workers 0": ([DS, LOG, "--workers", "0"], "--workers must be >= 1"),
         "refine -1": ([DS, LOG, "--refine", "-1"], "--refine must be >= 0"),
-        # The ten default factors at 3 levels: 3^10 = 59049 replays.
-        "factorial explodes": ([DS, LOG, "--design", "factorial", "--hydraulics", "full"], "59049 runs, more than 1024"),
+        # The eleven default factors at 3 levels: 3^11 = 177147 replays.
+        "factorial explodes": ([DS, LOG, "--design", "factorial", "--hydraulics", "full"],
+                               "177147 runs, more than 1024"),
         "levels with lhs": ([DS, LOG, "--levels", "2"], "--levels applies to --design factorial only"),
         "runs with factorial": ([DS, LOG, "--design", "factorial", "--runs", "5"], "use --levels"),
         "FMU-only factor": ([DS, LOG, "--factors", _write(
@@ -187,16 +188,16 @@ def test_every_run_failing_is_exit_1_and_an_interrupt_is_130(monkeypatch, tmp_pa
 
 
 def test_the_main_jobs_design_is_what_the_command_text_says():
-    """grabtwin/calibrate/command.py: 3 of the 10 default factors with ideal
-    drives, so 1 + 30 design + at most 30 refinement replays."""
+    """grabtwin/calibrate/command.py: 4 of the 11 default factors with ideal
+    drives, so 1 + 40 design + at most 40 refinement replays."""
     from grabtwin.calibrate.api import DEFAULT_REFINE_PER_FACTOR, DEFAULT_RUNS_PER_FACTOR, REFINE_STARTS
     from grabtwin.calibrate.api import resolve_factors
     from grabtwin.calibrate.main_job import sample_files
 
     ds_path, _ = sample_files()
     factors, dropped = resolve_factors(load_datasheet(ds_path), None, "none", None)
-    assert (len(factors), len(dropped)) == (3, 7)
-    assert DEFAULT_RUNS_PER_FACTOR * len(factors) == 30 == DEFAULT_REFINE_PER_FACTOR * len(factors)
+    assert (len(factors), len(dropped)) == (4, 7)
+    assert DEFAULT_RUNS_PER_FACTOR * len(factors) == 40 == DEFAULT_REFINE_PER_FACTOR * len(factors)
     assert REFINE_STARTS == 2
     text = (SAMPLE_DIR.parents[1] / "calibrate" / "command.py").read_text()
-    assert "3 default factors" in text and "1 initial + 30 design" in text and "at most 30 refinement" in text
+    assert "4 default factors" in text and "1 initial + 40\ndesign" in text and "at most 40 refinement" in text

@@ -118,9 +118,13 @@ def test_default_factors_cover_the_uncertain_parameters(ds):
         "cable.axial_stiffness_n",
         "grab.inertia_scale",
         "grab.com_below_attachment_m",
+        "boom.lateral_stiffness_n_m",
     }
     values = flat_values(ds)
     for f in factors:
+        if f.key not in values:  # the sample leaves the boom rigid: the absolute band, from its stiff end
+            assert (f.low, f.high, f.start) == (1e5, 1e7, 1e7) and f.log_scale
+            continue
         ballpark = values[f.key]
         # Each band contains the ballpark and spans "tens of percent" (at least +-20 %).
         assert f.low < ballpark < f.high
@@ -147,3 +151,39 @@ def test_factor_rejects_bad_construction():
         Factor("grab.mass_kg", 1.0, math.inf)
     with pytest.raises(FactorError, match="section.key"):
         Factor("mass_kg", 1.0, 2.0)
+
+
+LATERAL = "boom.lateral_stiffness_n_m"
+
+
+def test_a_key_the_datasheet_leaves_out_takes_its_if_absent_band(tmp_path, ds):
+    from grabtwin.calibrate.factors import starting_values
+    from grabtwin.io.datasheet import with_values
+
+    body = f'[factors."{LATERAL}"]\nlow = 0.5\nhigh = 2.0\nrelative = true\nlog_scale = true\n'
+    # Left out (a rigid boom): nothing to scale, the file must say where to search.
+    path = _write(tmp_path, body)
+    with pytest.raises(FactorError) as info:
+        load_factors(path, ds)
+    assert str(path) in str(info.value) and LATERAL in str(info.value) and "if_absent" in str(info.value)
+    path = _write(tmp_path, body + "if_absent = { low = 1e5, high = 1e7, start = 1e7 }\n")
+    (f,) = load_factors(path, ds)
+    assert (f.low, f.high, f.start, f.log_scale) == (1e5, 1e7, 1e7, True)
+    assert LATERAL not in flat_values(ds) and starting_values(ds, [f])[LATERAL] == 1e7
+    # Given in the datasheet: relative to its value, the if_absent band unused.
+    (f,) = load_factors(path, with_values(ds, {LATERAL: 4e5}))
+    assert (f.low, f.high, f.start) == (2e5, 8e5, None)
+
+
+@pytest.mark.parametrize("band, needle", [
+    ("{ low = 1e5, high = 1e7 }", "if_absent must be a table of exactly low, high, start"),
+    ("{ low = 1e5, high = 1e7, start = 1e8 }", "start must lie in [low, high]"),
+    ("{ low = 1e5, high = 1e7, start = true }", "if_absent.start must be a finite number"),
+    ("{ low = 1e5, high = 1e11, start = 1e7 }", "must be at most 1e+09 N/m"),  # the datasheet's own bound
+    ("7", "if_absent must be a table"),
+])
+def test_a_bad_if_absent_band_is_refused_naming_the_factor(tmp_path, ds, band, needle):
+    path = _write(tmp_path, f'[factors."{LATERAL}"]\nlow = 1e5\nhigh = 1e7\nif_absent = {band}\n')
+    with pytest.raises(FactorError) as info:
+        load_factors(path, ds)
+    assert str(path) in str(info.value) and LATERAL in str(info.value) and needle in str(info.value)

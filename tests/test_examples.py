@@ -29,7 +29,7 @@ def run_example(name: str, out: Path) -> str:
 def test_calibrate_sample(tmp_path):
     out = tmp_path / "calibration"
     printed = run_example("calibrate_sample.py", out)
-    assert "calibrating 3 factor(s) against 1 log(s)" in printed
+    assert "calibrating 4 factor(s) against 1 log(s)" in printed
     assert "lhs 8 runs + refinement 4" in printed
     fids = next(l for l in printed.splitlines() if l.startswith("FID "))
     initial, calibrated = float(fids.split()[1]), float(fids.split()[-2])

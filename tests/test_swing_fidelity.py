@@ -165,7 +165,9 @@ def test_result_json_and_the_table_report_gain_and_decay(tmp_path):
     assert r["objective"]["terms"] == ["fid", "gain", "decay"] and r["settings"]["objective"] == "fid+gain+decay"
     assert r["objective"]["value"] == pytest.approx((r["fid"] + r["gain_fidelity"] + r["decay_fidelity"]) / 3)
     assert res.fid == r["fid"] and r["fid_design_best"] is None
-    assert r["fid_initial"] == pytest.approx(0.8497, abs=5e-4)  # the ballpark's, as with the FID objective
+    # The ballpark's, as with the FID objective (0.8497 with the boom rigid,
+    # 0.8503 at the lateral stiffness factor's stiff end, where it starts).
+    assert r["fid_initial"] == pytest.approx(0.8503, abs=5e-4)
     assert {s["direction"] for s in r["swing"]} == {"tangential", "radial"}
     assert all(c["zeta_real"] is not None for c in r["components"] if c["signal"].startswith("grab_"))
     with pytest.raises(CalibrateInputError, match="Call again with fresh=True"):

@@ -417,7 +417,8 @@ def calibrate(
     from grabtwin.calibrate.objective import ReplayObjective, TermUnavailable
     from grabtwin.calibrate.report import write_outputs
     from grabtwin.calibrate.store import RunStore, StoreError
-    from grabtwin.io.datasheet import Datasheet, flat_values, load_datasheet
+    from grabtwin.calibrate.factors import starting_values
+    from grabtwin.io.datasheet import Datasheet, load_datasheet
 
     style = option_style
     if style not in ("python", "cli"):
@@ -489,7 +490,7 @@ def calibrate(
     try:
         with store, executor:
             outcome = run_calibration(
-                replay_objective, chosen, flat_values(ds), store=store, design=DESIGNS[design],
+                replay_objective, chosen, starting_values(ds, chosen), store=store, design=DESIGNS[design],
                 runs=n_runs, seed=seed, executor=executor, refine_evaluations=budget,
                 refine_starts=REFINE_STARTS, refine_settings=refine_settings, progress=clock,
             )

@@ -192,7 +192,7 @@ def calibration_key(
     return {
         "datasheet": {k: datasheet_values[k] for k in sorted(datasheet_values)},
         "logs": sorted(file_sha256(p) for p in log_files),
-        "factors": [asdict(f) for f in factors],
+        "factors": [_factor_doc(f) for f in factors],
         "design": {"kind": design, "runs": runs, "seed": seed},
         "backend": backend,
         "hydraulics_mode": hydraulics_mode,
@@ -200,11 +200,20 @@ def calibration_key(
     }
 
 
+def _factor_doc(f: Factor) -> dict[str, Any]:
+    """A factor as the keys hold it; ``start`` only where it is set, so that
+    the stores of factors without one keep the keys they were made with."""
+    doc = asdict(f)
+    if doc["start"] is None:
+        del doc["start"]
+    return doc
+
+
 def _design_signature(factors: Sequence[Factor], design: str, runs: int | None, seed: int,
                       initial: Mapping[str, float]) -> str:
     # Stored in the run store so that a caller whose key forgot the design
     # still cannot resume one design's runs as another's.
-    doc = {"factors": [asdict(f) for f in factors], "design": design, "runs": runs, "seed": seed,
+    doc = {"factors": [_factor_doc(f) for f in factors], "design": design, "runs": runs, "seed": seed,
            "initial": dict(initial)}
     return hashlib.sha256(canonical_json(doc).encode()).hexdigest()
 

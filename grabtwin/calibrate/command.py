@@ -13,11 +13,12 @@ command resumes from DIR/runs.sqlite; a command whose inputs differ is
 refused unless --fresh discards the store.
 
 The main job (grabtwin.calibrate.main_job, the README's quick start) runs
-the defaults on the 80 s sample log: the 3 default factors a mechanics-only
-replay reads (the other 7 are read only by the FMUs or the carriage with an
-ideal slew drive, and are left out with a note), so 1 initial + 30 design +
-at most 30 refinement replays, on MuJoCo, with one worker per core. Its wall
-time: BENCHMARKS.md.
+the defaults on the 80 s sample log: the 4 default factors a mechanics-only
+replay reads (rope EA, the grab's centre of mass and inertia, the boom's
+sideways stiffness; the other 7 are read only by the FMUs or the carriage
+with an ideal slew drive, and are left out with a note), so 1 initial + 40
+design + at most 40 refinement replays, on MuJoCo, with one worker per core.
+Its wall time: BENCHMARKS.md.
 """
 
 from __future__ import annotations

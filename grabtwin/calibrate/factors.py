@@ -14,6 +14,10 @@ Factor files are TOML::
     relative = true    # optional, default false (low/high in SI units)
     levels = 3         # optional, levels of a full-factorial design, default 3
     log_scale = false  # optional, sample/refine in log(value), default false
+    if_absent = { low = 1e5, high = 1e7, start = 1e7 }
+                       # optional, for a key the datasheet may leave out (a
+                       # rigid boom): the absolute band then, and where the
+                       # calibration starts in it (its ballpark)
 """
 
 from __future__ import annotations
@@ -36,6 +40,7 @@ __all__ = [
     "factor_values",
     "factors_from_mapping",
     "load_factors",
+    "starting_values",
 ]
 
 
@@ -43,7 +48,8 @@ class FactorError(ValueError):
     """A factor definition is invalid; the message names the source, the factor and the problem."""
 
 
-_FACTOR_FIELDS = frozenset({"low", "high", "relative", "levels", "log_scale"})
+_FACTOR_FIELDS = frozenset({"low", "high", "relative", "levels", "log_scale", "if_absent"})
+_IF_ABSENT_FIELDS = ("low", "high", "start")
 
 DEFAULT_FACTORS_RESOURCE = "default_factors.toml"
 
@@ -57,6 +63,10 @@ class Factor:
     high: float
     levels: int = 3
     log_scale: bool = False
+    # The value the calibration starts from where the datasheet leaves the key
+    # out (its absence meaning something no number says: a rigid boom); None:
+    # the datasheet's own value.
+    start: float | None = None
 
     def __post_init__(self) -> None:
         problems = _factor_problems(self)
@@ -111,6 +121,8 @@ def _factor_problems(f: Factor) -> list[str]:
         problems.append(f"log_scale must be true or false, got {f.log_scale!r}")
     elif f.log_scale and f.low <= 0.0:
         problems.append(f"log_scale needs low > 0, got low = {f.low!r}")
+    if f.start is not None and not (isinstance(f.start, float) and f.low <= f.start <= f.high):
+        problems.append(f"start must lie in [low, high] = [{f.low!r}, {f.high!r}], got {f.start!r}")
     return problems
 
 
@@ -157,13 +169,17 @@ def factors_from_mapping(
         where = f"{source}: factor {key!r}"
         if not isinstance(spec, Mapping):
             raise FactorError(f"{where}: must be a table with low and high, got {spec!r}")
-        if key not in values:
+        absent = key not in values and key in optional_keys(datasheet)
+        if key not in values and not absent:
             close = difflib.get_close_matches(key, list(values), n=1)
             hint = f" (did you mean {close[0]!r}?)" if close else ""
             raise FactorError(f"{where}: not a datasheet key{hint}")
         unknown = sorted(set(spec) - _FACTOR_FIELDS)
         if unknown:
             raise FactorError(f"{where}: unknown field(s) {unknown}; allowed: {sorted(_FACTOR_FIELDS)}")
+        if absent:
+            factors.append(_absent_factor(where, key, spec, datasheet))
+            continue
         missing = [name for name in ("low", "high") if name not in spec]
         if missing:
             raise FactorError(f"{where}: missing field(s) {missing}")
@@ -202,6 +218,56 @@ def factors_from_mapping(
             raise FactorError(f"{where}: {problem}")
         factors.append(factor)
     return tuple(factors)
+
+
+def optional_keys(datasheet: Datasheet) -> set[str]:
+    """The optional keys this datasheet leaves out ("section.key"): their
+    absence is their value (grabtwin.io.datasheet)."""
+    import dataclasses
+
+    from grabtwin.io.datasheet import Datasheet as _Datasheet
+
+    out = set()
+    for section in dataclasses.fields(_Datasheet):
+        content = getattr(datasheet, section.name)
+        if dataclasses.is_dataclass(content):
+            out |= {f"{section.name}.{f.name}" for f in dataclasses.fields(content) if getattr(content, f.name) is None}
+    return out
+
+
+def _absent_factor(where: str, key: str, spec: Any, datasheet: Datasheet) -> Factor:
+    """A factor on a key the datasheet leaves out: its if_absent band."""
+    band = spec.get("if_absent")
+    if band is None:
+        raise FactorError(f"{where}: the datasheet leaves this optional key out, so a band relative to its value "
+                          "has nothing to scale; give the key a value in the datasheet, or the factor an "
+                          "if_absent = {low, high, start} band")
+    if not isinstance(band, Mapping) or sorted(band) != sorted(_IF_ABSENT_FIELDS):
+        raise FactorError(f"{where}: if_absent must be a table of exactly {', '.join(_IF_ABSENT_FIELDS)}, "
+                          f"got {band!r}")
+    for name in _IF_ABSENT_FIELDS:
+        v = band[name]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise FactorError(f"{where}: if_absent.{name} must be a finite number, got {v!r}")
+    try:
+        factor = Factor(key=key, low=float(band["low"]), high=float(band["high"]), levels=spec.get("levels", 3),
+                        log_scale=spec.get("log_scale", False), start=float(band["start"]))
+    except FactorError as exc:
+        raise FactorError(f"{where}: if_absent: {exc}") from None
+    problem = _range_problem(datasheet, factor)
+    if problem:
+        raise FactorError(f"{where}: {problem}")
+    return factor
+
+
+def starting_values(datasheet: Datasheet, factors) -> dict[str, Any]:
+    """The datasheet's flat values, with each factor on a key it leaves out
+    at the factor's start: where the calibration's initial run stands."""
+    values = flat_values(datasheet)
+    for f in factors:
+        if f.key not in values and f.start is not None:
+            values[f.key] = f.start
+    return values
 
 
 def load_factors(path: str | Path, datasheet: Datasheet) -> tuple[Factor, ...]:
@@ -250,7 +316,7 @@ def default_factors(datasheet: Datasheet) -> tuple[Factor, ...]:
     table = tomllib.loads(resource.read_text(encoding="utf-8"))
     values = flat_values(datasheet)
     for key, spec in table.get("factors", {}).items():
-        if spec.get("relative") and key in values:
+        if spec.get("relative") and key in values:  # a key left out takes its if_absent band as written
             base = float(values[key])
             low, high = (_largest_valid(datasheet, key, base, spec[end] * base) for end in ("low", "high"))
             table["factors"][key] = {**spec, "low": low, "high": high, "relative": False}
