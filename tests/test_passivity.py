@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from conftest import SAMPLE_DIR, sample
-from grabtwin.io.datasheet import load_datasheet
+from grabtwin.io.datasheet import load_datasheet, with_values
 from grabtwin.io.machine_log import MachineLog
 from grabtwin.model.parameters import ModelOptions, mechanical_model
 from grabtwin.twin.controller import Pid
@@ -32,12 +32,18 @@ def _lengths(ds):
     return sorted({lo, *(x for x in (5.0, 15.0, 40.0) if lo < x < hi), hi})
 
 
+@pytest.mark.parametrize("boom", ["rigid", "bending"])
 @pytest.mark.parametrize("machine", sorted(MACHINES))
 @pytest.mark.parametrize("hydraulics", ["none", "full"])
-def test_every_swing_mode_is_damped_over_the_operating_range(machine, hydraulics):
+def test_every_swing_mode_is_damped_over_the_operating_range(machine, hydraulics, boom):
     # Worst measured: +2.5e-6 (example machine, 120 m, luff 80 deg); the
-    # triple-pole PID this replaced gave -6.8e-3 (radial, 5 m, 75 deg).
+    # triple-pole PID this replaced gave -6.8e-3 (radial, 5 m, 75 deg). The
+    # boom bending sideways at the samples' calibrated 2.3e5 N/m (the
+    # softest they found) changes no sign: worst +2.5e-6 again (tangential,
+    # the longest rope, luff 80 deg).
     ds = load_datasheet(MACHINES[machine])
+    if boom == "bending":
+        ds = with_values(ds, {"boom.lateral_stiffness_n_m": 2.3e5})
     for length in _lengths(ds):
         model = mechanical_model(ds, length)
         for luff_deg in (ds.boom.luff_min_deg, 0.5 * (ds.boom.luff_min_deg + ds.boom.luff_max_deg),
@@ -45,7 +51,7 @@ def test_every_swing_mode_is_damped_over_the_operating_range(machine, hydraulics
             luff = math.radians(luff_deg)
             modes = linear_swing_modes(model, luff, drives=ideal_drives(ds, model, luff, 1.0, hydraulics))
             for mode in (*modes.tangential, *modes.radial):
-                if mode.kind == "swing":
+                if mode.kind in ("swing", "boom"):
                     assert mode.damping_ratio >= 0.0, (length, luff_deg, mode)
 
 
