@@ -81,25 +81,27 @@ def test_causal(ds):
 @pytest.mark.parametrize("name", ["02", "03"])
 def test_tangential_swing_on_logs_not_fitted_to(errors, name):
     e = errors[name]["phases"]["tangential"]
-    # Measured (free swing, slew, converging): 02: 7.4 %, 4.7 %, 6.3 %, phase
-    # +3.0 deg; 03: 10.1 %, 5.7 %, 6.5 %, phase -1.3 deg. The issue asks 10 %
-    # in the free swing (goal 5 %): 03 misses it by a hair.
-    assert e["free_swing"]["rms_fraction"] <= {"02": 0.08, "03": 0.105}[name]
-    assert abs(e["free_swing"]["phase_deg"]) <= 5.0
-    assert e["slew"]["rms_fraction"] <= 0.07
+    # Measured (free swing, slew, converging): 02: 6.0 %, 4.4 %, 2.4 %, phase
+    # +0.7 deg; 03: 7.6 %, 3.7 %, 2.2 %, phase +0.9 deg. The issue asks 10 %
+    # and 10 deg in the free swing (goal 5 %). (With a rigid boom, before the
+    # calibration fitted its sideways give: 7.4 % and 10.1 %, +3.0 and -1.3
+    # deg.)
+    assert e["free_swing"]["rms_fraction"] <= {"02": 0.07, "03": 0.085}[name]
+    assert abs(e["free_swing"]["phase_deg"]) <= 2.0
+    assert e["slew"]["rms_fraction"] <= 0.055
     # Converged within one swing period after the stop.
-    assert e["converging"]["rms_fraction"] <= 0.07
-    assert e["free_swing"]["amplitude_ratio"] == pytest.approx(1.0, abs=0.08)  # measured 0.99, 0.93
+    assert e["converging"]["rms_fraction"] <= 0.035
+    assert e["free_swing"]["amplitude_ratio"] == pytest.approx(1.0, abs=0.04)  # measured 1.02, 0.98
 
 
 @pytest.mark.parametrize("name", ["02", "03"])
 def test_radial_swing_on_logs_not_fitted_to(errors, name):
     e = errors[name]["phases"]["radial"]
-    # Measured: 02: 11.7 % (phase -5.0 deg), 03: 19.5 % (-4.5 deg), without
-    # commissioning (test_sensor_commissioning has it). The radial rest offset
-    # is left out (see below).
-    assert e["free_swing"]["rms_fraction"] <= {"02": 0.13, "03": 0.21}[name]
-    assert abs(e["free_swing"]["phase_deg"]) <= 6.0
+    # Measured: 02: 5.4 % (phase +0.5 deg), 03: 14.9 % (+1.4 deg), without
+    # commissioning (test_sensor_commissioning has it); the issue asks 20 %.
+    # The radial rest offset is left out (see below).
+    assert e["free_swing"]["rms_fraction"] <= {"02": 0.065, "03": 0.165}[name]
+    assert abs(e["free_swing"]["phase_deg"]) <= 2.5
 
 
 def test_rest_offset_is_reported(errors):
@@ -119,7 +121,7 @@ def test_robust_to_noise_offset_and_dropouts(ds, errors, path):
     clean = errors[name]["phases"]
     for plane in ("tangential", "radial"):
         for phase in ("slew", "free_swing"):
-            # Measured ratios 0.94-1.22 (the issue: within 1.5x).
+            # Measured ratios 0.96-1.16 (the issue: within 1.5x).
             assert got[plane][phase]["rms_fraction"] <= 1.5 * clean[plane][phase]["rms_fraction"], (plane, phase)
 
 

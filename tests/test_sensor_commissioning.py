@@ -56,9 +56,9 @@ def test_the_twins_own_swing_needs_no_length(ballpark, tmp_path_factory):
     (its slew scaled by 0.1) and the joints held still from its last motion
     on (the recorded joints go on moving a little with the machine's own
     swing, which a replay would force on the twin), replayed. Measured:
-    TANGENTIAL_M m tangentially, RADIAL_M m radially; against the locked
-    joints LOCKED_T and LOCKED_R m (the drives' yield, which the estimator
-    also gets from the measured angles: counted twice). After the full 90
+    -0.0001 m tangentially, +0.008 m radially; against the locked joints
+    +0.015 and +0.069 m (the drives' yield, which the estimator also gets
+    from the measured angles: counted twice). After the full 90
     degrees the replayed swing is 0.27 % faster tangentially and 0.24 %
     slower radially than the linear map (-0.05 and +0.04 m): what the
     linear model leaves out at that amplitude."""
