@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import pytest
 from conftest import SAMPLE_DIR
+from test_calibrate_acceptance import _main_components
 
 from grabtwin.calibrate.api import calibrate
 from grabtwin.calibrate.objective import ReplayObjective
@@ -30,15 +31,6 @@ INITIAL_FID, CALIBRATED_FID = 0.8503, 0.9968
 # Measured at 12 m and 8 m: +0.23 % (grab_radial, 8 m) at most, -0.06 ..
 # +0.23 % over the four signals; bound 0.5 %, issue #12's figure (2.2x).
 PREDICTION_TOLERANCE = 0.005
-
-
-def _main_components(doc):
-    """signal -> (f_real, f_sim) of the strongest-weighted recorded component."""
-    out = {}
-    for m in doc["logs"][0]["matches"]:
-        if m["signal"] not in out or m["weight"] > out[m["signal"]][2]:
-            out[m["signal"]] = (m["f_real_hz"], m["f_sim_hz"], m["weight"])
-    return {s: (fr, fs) for s, (fr, fs, _) in out.items()}
 
 
 @pytest.fixture(scope="module")
@@ -60,6 +52,20 @@ def test_the_calibrated_boom_fits_both_swing_directions(calibrated):
     assert params[com.key] < 0.9 * com.high
     written = load_datasheet(calibrated.datasheet_path)
     assert written.boom.lateral_stiffness_n_m == params[lateral.key]
+
+
+def test_the_reports_say_the_datasheet_left_the_boom_out(calibrated):
+    """The stiffness had no datasheet value: its initial is the band's start,
+    and neither report shows a ratio or a change against it."""
+    from grabtwin.commissioning.report import build_report
+
+    (entry,) = [f for f in calibrated.result["factors"] if f["key"] == "boom.lateral_stiffness_n_m"]
+    assert entry["start"] == 1e7 == calibrated.initial_parameters[entry["key"]]
+    row = next(line for line in calibrated.summary().splitlines() if line.startswith("boom.lateral_stiffness_n_m"))
+    assert row.split()[1:4] == ["1e+07*", f"{calibrated.parameters[entry['key']]:.6g}", "-"]
+    assert "* the datasheet leaves this key out" in calibrated.summary()
+    html, _ = build_report([calibrated.out_dir])
+    assert "not in the datasheet; searched from 1e+07" in html
 
 
 @pytest.mark.parametrize("target", ["sample-02-slew90-L12", "sample-03-luff-slew-L08"])

@@ -214,13 +214,20 @@ def format_parameters(factors: Sequence[Factor], initial: Mapping[str, float], c
     bounds = {f.key: side for f, side in at_bounds(factors, calibrated)}
     head = ["factor", "initial", "calibrated", "ratio", "range"]
     body = []
+    started = False
     for f in factors:
         a, b = float(initial[f.key]), float(calibrated[f.key])
-        ratio = f"{b / a:.3f}" if a != 0.0 else "-"
+        # A factor with a start is on a key the datasheet leaves out: its
+        # initial value is where the search began, no ballpark to compare.
+        ratio = f"{b / a:.3f}" if a != 0.0 and f.start is None else "-"
         note = f"[{f.low:.4g}, {f.high:.4g}]" + (f"  AT {bounds[f.key].upper()} BOUND" if f.key in bounds else "")
-        body.append([f.key, f"{a:.6g}", f"{b:.6g}", ratio, note])
+        body.append([f.key, f"{a:.6g}" + ("*" if f.start is not None else ""), f"{b:.6g}", ratio, note])
+        started |= f.start is not None
     widths = [max(len(row[i]) for row in [head, *body]) for i in range(len(head))]
-    return "\n".join("  ".join(c.ljust(w) for c, w in zip(row, widths)).rstrip() for row in [head, *body])
+    lines = ["  ".join(c.ljust(w) for c, w in zip(row, widths)).rstrip() for row in [head, *body]]
+    if started:
+        lines.append("* the datasheet leaves this key out: where the search started (the factor's if_absent start)")
+    return "\n".join(lines)
 
 
 def write_calibrated_datasheet(path: str | Path, datasheet: Datasheet, parameters: Mapping[str, float]) -> Datasheet:
@@ -452,7 +459,8 @@ def write_outputs(
             for s in outcome.refine_starts
         ],
         "factors": [
-            {"key": f.key, "low": f.low, "high": f.high, "log_scale": f.log_scale, "levels": f.levels}
+            {"key": f.key, "low": f.low, "high": f.high, "log_scale": f.log_scale, "levels": f.levels,
+             **({} if f.start is None else {"start": f.start})}
             for f in factors
         ],
         "at_bounds": [{"key": f.key, "side": side} for f, side in at_bounds(factors, outcome.best_parameters)],

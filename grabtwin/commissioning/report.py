@@ -533,15 +533,20 @@ def calibration_section(inp: CalibrationInput, anchor: str) -> str:
         a, b = initial.get(key), calibrated.get(key)
         f = factors.get(key)
         band = "-" if f is None else f"[{f['low']:.4g}, {f['high']:.4g}]" + (" log" if f.get("log_scale") else "")
-        change = f"{(b / a - 1.0) * 100.0:+.1f} %" if a and b is not None else "-"
+        # A factor with a start: the datasheet leaves the key out, there is
+        # no datasheet value to change from.
+        started = f is not None and f.get("start") is not None
+        change = f"{(b / a - 1.0) * 100.0:+.1f} %" if a and b is not None and not started else "-"
         if key in bounds:
             note = (f"at the {bounds[key]} bound: the best value may lie outside the band "
                     "(widen it with --factors)")
             note_cell = (_esc(note), "bad")
+        elif started:
+            note_cell = _txt(f"not in the datasheet; searched from {format_value(a, 6)}")
         else:
             note_cell = _txt("")
-        rows.append([(f"<code>{_esc(key)}</code>", ""), _num(format_value(a, 6)), _num(format_value(b, 6)),
-                     _num(change), _num(band), note_cell])
+        rows.append([(f"<code>{_esc(key)}</code>", ""), _txt("-") if started else _num(format_value(a, 6)),
+                     _num(format_value(b, 6)), _num(change), _num(band), note_cell])
     parts.append("<h3>Calibrated parameters</h3>")
     parts.append(_table(["parameter", "datasheet", "calibrated", "change", "band", "note"], rows,
                         cls="data parameters"))
