@@ -225,10 +225,8 @@ def optional_keys(datasheet: Datasheet) -> set[str]:
     absence is their value (grabtwin.io.datasheet)."""
     import dataclasses
 
-    from grabtwin.io.datasheet import Datasheet as _Datasheet
-
     out = set()
-    for section in dataclasses.fields(_Datasheet):
+    for section in dataclasses.fields(Datasheet):
         content = getattr(datasheet, section.name)
         if dataclasses.is_dataclass(content):
             out |= {f"{section.name}.{f.name}" for f in dataclasses.fields(content) if getattr(content, f.name) is None}

@@ -39,12 +39,14 @@ from grabtwin.model.parameters import (
     static_luff_torque_nm,
     tip_position_m,
 )
+from grabtwin.twin.controller import PidGains
 from grabtwin.twin.machine import max_stable_timestep_s
 from grabtwin.twin.pressures import (
     annulus_area_m2,
     piston_area_m2,
     slew_displacement_m3_per_rad,
 )
+from grabtwin.twin.swing_modes import IdealDrives, linear_swing_modes
 from grabtwin.validation import references as ref
 from grabtwin.validation.chain import carriage_modes_hz, chain_modes_hz, twin_chain
 from grabtwin.validation.fit import FittedMode, fit_damped_modes
@@ -720,12 +722,9 @@ def lateral_boom(ds: Datasheet) -> Datasheet:
     return with_values(ds, {"boom.lateral_stiffness_n_m": BOOM_LATERAL_STIFFNESS_N_M})
 
 
-def _hold_gains(model: MechanicalModel):
+def _hold_gains(model: MechanicalModel) -> IdealDrives:
     """The rig's PD holds (grabtwin.validation.rig.PdHold at HOLD_HZ) as the
     linear model's drives."""
-    from grabtwin.twin.controller import PidGains
-    from grabtwin.twin.swing_modes import IdealDrives
-
     w = 2.0 * math.pi * HOLD_HZ
 
     def pd(inertia: float) -> PidGains:
@@ -735,8 +734,6 @@ def _hold_gains(model: MechanicalModel):
 
 
 def _boom_lateral(ctx: CaseContext) -> list[Row]:
-    from grabtwin.twin.swing_modes import linear_swing_modes
-
     ds = lateral_boom(point_like(ctx.datasheet))
     g = ds.machine.gravity_m_s2
     rows = []
