@@ -45,7 +45,8 @@ def test_the_calibrated_boom_fits_both_swing_directions(calibrated):
     assert calibrated.fid == pytest.approx(CALIBRATED_FID, abs=5e-4) and calibrated.fid >= 0.99
     bands = {f.key: f for f in calibrated.factors}
     # The stiffness is found inside its band, not at an end, and the grab's
-    # centre of mass is not bought at its band's top any more.
+    # centre of mass comes out less deep than the rigid boom's 4.73 m (0.915
+    # of the band's top): measured 4.30 m, 0.83 of it.
     lateral = bands["boom.lateral_stiffness_n_m"]
     assert 1.5 * lateral.low < params[lateral.key] < 0.5 * lateral.high
     com = bands["grab.com_below_attachment_m"]
