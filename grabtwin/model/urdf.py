@@ -7,9 +7,12 @@ and PyBullet would otherwise recompute inertia from them.
 Joint names are the twin's vocabulary (``JOINTS``); rope joints are
 ``rope_0`` (at the tip sheave) ... ``rope_{N-1}``, then the prismatic
 ``rope_stretch`` inside the lowest segment, then ``grab_hook`` (spherical) to
-the grab. What URDF cannot express — the rope's axial spring, the bending
-damping, slew friction — is applied by the twin through the backend
-interface, identically for both backends (see grabtwin.twin.forces).
+the grab; where the datasheet gives the boom a lateral stiffness, the boom
+hangs on a ``boom_lateral`` hinge behind a small ``boom_root`` link the luff
+turns. What URDF cannot express — the rope's axial spring, the bending
+damping, slew friction, the boom's lateral spring — is applied by the twin
+through the backend interface, identically for both backends (see
+grabtwin.twin.forces).
 
 The ``<mujoco>`` element is MuJoCo's URDF extension; other readers ignore it.
 It keeps MuJoCo from fusing bodies, discarding visuals or re-deriving
