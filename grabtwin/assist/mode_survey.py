@@ -232,6 +232,10 @@ def _start_in_shape(twin, luff_rad: float, plane: str, q0: np.ndarray, coordinat
         rel = _about(axis, sign * (links[k] - above))
         quats[name] = _quat_mul(_about(1, luff_rad), rel) if k == 0 else rel
         above = links[k]
+    # A bending boom's hinge starts straight: its share of a swing mode is
+    # ~3 % of the rope's angle (2.8e-2 on the calibrated sample at 5-40 m),
+    # and the boom's own mode (1.4-1.7 Hz) that excites is fitted apart
+    # (linear against free swing within 1.4e-5).
     stretch = twin.stretch_rest_m + model.static_stretch_m() + by_name.get("rope_stretch", 0.0)
     q = {SLEW: by_name.get("slew", 0.0), LUFF: luff_rad + by_name.get("luff", 0.0), STRETCH: stretch}
     twin.backend.set_state(q, dict.fromkeys(q, 0.0), quats)

@@ -124,7 +124,7 @@ class MechanicalModel:
     @property
     def boom_lateral_inertia_kg_m2(self) -> float:
         """The boom about its lateral hinge (the pivot, its own z axis)."""
-        return self.boom.inertia.izz + self.boom.mass_kg * self.boom.com_m[0] ** 2
+        return _hinge_inertia(self.boom)
 
     @property
     def rope_mass_kg(self) -> float:
@@ -144,6 +144,11 @@ class MechanicalModel:
         if cable_length_m is None:
             return self.axial_stiffness_n_m
         return self.axial_stiffness_n_m * self.cable_length_m / cable_length_m
+
+
+def _hinge_inertia(boom: Body) -> float:
+    """A boom body about a hinge at its pivot on its own z axis."""
+    return boom.inertia.izz + boom.mass_kg * boom.com_m[0] ** 2
 
 
 def _rod(mass: float, length: float, radius: float) -> Inertia:
@@ -221,9 +226,8 @@ def mechanical_model(
     # A sideways tip force F deflects the tip by F / k_tip; through the
     # hinge at the pivot that is a torsion spring k_tip * L^2.
     lateral = None if b.lateral_stiffness_n_m is None else b.lateral_stiffness_n_m * b.length_m**2
-    lateral_inertia = boom.inertia.izz + boom.mass_kg * boom.com_m[0] ** 2  # as boom_lateral_inertia_kg_m2
     lateral_damping = 0.0 if lateral is None else 2.0 * options.boom_damping_ratio * math.sqrt(
-        lateral * lateral_inertia)
+        lateral * _hinge_inertia(boom))
 
     return MechanicalModel(
         gravity_m_s2=g,

@@ -104,7 +104,8 @@ class Twin:
         self.i_luff = layout.scalar_index(LUFF)
         self.i_stretch = layout.scalar_index(STRETCH)
         # -1: a rigid boom, no lateral hinge.
-        self.i_lateral = -1 if self.model.boom_lateral_stiffness_nm_rad is None else layout.scalar_index(BOOM_LATERAL)
+        rigid = self.model.boom_lateral_stiffness_nm_rad is None
+        self.i_lateral = -1 if rigid else layout.scalar_index(BOOM_LATERAL)
         rope = rope_joint_names(self.model)
         # Bending damping acts between segments: rope_1 .. rope_{N-1}.
         mask = np.array([1.0 if n in rope[1:] else 0.0 for n in layout.spherical])

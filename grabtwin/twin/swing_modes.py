@@ -291,7 +291,8 @@ class SwingMode:
     ``kind`` says where the mode's potential energy sits: 'swing' (gravity on
     the rope and grab: the pendulum modes, the rope's string modes above
     them), 'drive' (the PID and the joint), 'bounce' (the ropes' axial
-    spring) or 'boom' (the boom's lateral spring, where it has one). ``order`` counts the modes of one kind and plane from 1, by
+    spring) or 'boom' (the boom's lateral spring, where it has one).
+    ``order`` counts the modes of one kind and plane from 1, by
     frequency. ``shape`` holds the complex amplitude of each coordinate (rad,
     m for the stretch joint) for 1 m of the grab CoM's horizontal swing (the
     grab's displacement is then real: phases are relative to it);
