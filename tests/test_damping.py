@@ -44,10 +44,10 @@ def test_the_controller_damps_the_swing_in_the_full_twin(sample_machine, uncontr
     operator's command alone takes it."""
     figures = slew_figures(sample_machine, damped, uncontrolled)
     # Uncontrolled the grab still swings 1.5 m 10 s after the stop (its own
-    # damping is ~1e-3); measured with the hand-set gains: 0.70 % of it.
+    # damping is ~1e-3); measured with the hand-set gains: 0.59 % of it.
     assert _residual_m(uncontrolled) > 1.0
     assert figures.residual_ratio < 0.02
-    # Measured -0.05 deg: the controller gives back the slew it added.
+    # Measured -0.08 deg: the controller gives back the slew it added.
     assert abs(figures.end_error_deg) < 0.3
     assert figures.within_pressures
     assert -1.0 <= figures.valve_min and figures.valve_max <= 1.0
@@ -77,19 +77,92 @@ def test_the_controller_object_reproduces_the_twins_closed_loop(damped):
     assert np.max(np.abs(sent - damped.columns["valve_operator"])) > 0.05
 
 
-def test_a_wrong_cable_length_costs_damping(sample_machine, uncontrolled):
-    """The cable length entered short, so that the controller's map swings
-    15 % fast (10.4 m for 15 m): the soft sensor's kinematic pendulum runs
-    ahead of the grab and the damping acts late, but the swing 10 s after
-    the stop stays within the issue's 30 % of the uncontrolled one, and the
-    slew still ends at its target. (At -15 % it does not: 60 %, BENCHMARKS.md.)"""
-    told = cable_length_for_frequency_error(sample_machine, CABLE_M, 0.15)
-    assert told == pytest.approx(10.4, abs=0.05)
-    wrong = run_closed_loop(sample_machine, CABLE_M, DampingController.from_file(GAINS), fed_cable_length_m=told)
+class _NoisyRate:
+    """A controller fed the slew rate with white noise added: the sample
+    logs' slew_rate scatters 2.9e-4 rad/s from one 100 Hz sample to the
+    next, which the slew load's finite-difference acceleration turns into
+    34 bar of Δp_slew per sample."""
+
+    def __init__(self, controller, sigma_rad_s: float):
+        self.controller, self.sigma = controller, sigma_rad_s
+
+    def reset(self):
+        self.controller.reset()
+        self.rng = np.random.default_rng(1)
+
+    def step(self, time_s, sample):
+        noisy = {**sample, "slew_rate": sample["slew_rate"] + self.sigma * self.rng.standard_normal()}
+        return self.controller.step(time_s, noisy)
+
+
+@pytest.mark.parametrize("error, told_m, rate_noise", [(0.15, 10.4, 0.0), (-0.15, 22.2, 0.0), (-0.15, 22.2, 3e-4)])
+def test_a_wrong_cable_length_is_read_back_from_the_pressures(sample_machine, uncontrolled, error, told_m,
+                                                               rate_noise):
+    """The cable length entered wrong, so that the controller's map swings
+    15 % fast (10.4 m told for 15 m) or slow (22.2 m): the soft sensor's
+    pendulum runs off the grab's, but Δp_slew, read through the slew
+    drive's load, keeps pulling it back while the controller moves the
+    slew. 10 s after the stop the swing is within the issue's nominal 10 %
+    of the uncontrolled one (its bound for this case is 30 %), and the slew
+    still ends at its target. Read from the model alone (the pressure
+    ignored while the slew moved) it was 27 % and 60 % (BENCHMARKS.md)."""
+    told = cable_length_for_frequency_error(sample_machine, CABLE_M, error)
+    assert told == pytest.approx(told_m, abs=0.05)
+    controller = DampingController.from_file(GAINS)
+    if rate_noise:
+        controller = _NoisyRate(controller, rate_noise)
+    wrong = run_closed_loop(sample_machine, CABLE_M, controller, fed_cable_length_m=told)
     figures = slew_figures(sample_machine, wrong, uncontrolled)
-    # Measured: 26.6 % (0.70 % with the right length), end +0.04 deg.
-    assert figures.residual_ratio < 0.30
+    # Measured: 7.0 % and 7.2 % (0.59 % with the right length), ends +0.01
+    # and -0.10 deg; with the rate's noise 7.5 % and -0.11 deg (the filter's
+    # bandwidth, 0.8 of the swing frequency, averages the noise down).
+    assert figures.residual_ratio < 0.10
     assert abs(figures.end_error_deg) < 0.3
+    assert figures.within_pressures
+
+
+def test_the_slew_load_explains_the_pressure_the_swing_does_not(sample_machine, damped):
+    """SlewLoad's torque balance on the carriage, from the twin's linear
+    model alone: through the damped run after the stop (the controller
+    moving the slew), Δp_slew less the carriage's inertia and friction at
+    the measured rate and less the first mode's pressure for the true swing
+    leaves what the model leaves out (the grab's second mode, the oil
+    column): measured 1.53 bar RMS of a 20.9 bar signal, mean -0.02 bar."""
+    from grabtwin.assist.estimator import slew_load
+    from grabtwin.model.parameters import mechanical_model
+
+    load = slew_load(sample_machine, mechanical_model(sample_machine, CABLE_M), damped.luff_rad, CABLE_M)
+    t = damped.columns["time"]
+    rate = damped.fed["slew_rate"]
+    acceleration = np.r_[np.nan, np.diff(rate) / np.diff(t)]
+    dp = damped.columns["p_slew_a"] - damped.columns["p_slew_b"]
+    swing = load.gain_pa_per_m * damped.columns["swing_tangential"]
+    left = dp - swing - np.array([load.drive_pa(r, a) for r, a in zip(rate, acceleration)])
+    after = t > damped.stop_s + 0.5
+    assert np.std(dp[after]) > 15e5
+    assert np.std(left[after]) < 2.0e5
+    assert abs(np.mean(left[after])) < 0.2e5
+
+
+def test_the_standard_stop_is_one_the_machines_drive_can_brake():
+    """The manoeuvre's ramp is the machine's (SlewManoeuvre.for_machine):
+    2.3 s on the sample machine, 5.2 s on the spec's example machine, whose
+    carriage is three times the sample's on a drive of the same size. With
+    the sample's 2 s the example machine's uncontrolled stop blows its
+    relief valve (320 bar); with its own ramp it stays clear."""
+    from grabtwin.assist.closed_loop import SlewManoeuvre, default_luff_rad
+
+    sample = load_datasheet(FIXTURES.parent.parent / "grabtwin" / "data" / "sample" / "sample-01-slew90-L05.toml")
+    example = load_datasheet(FIXTURES / "example-machine.toml")
+    assert SlewManoeuvre().for_machine(sample, default_luff_rad(sample)).ramp_s == pytest.approx(2.3)
+    assert SlewManoeuvre().for_machine(example, default_luff_rad(example)).ramp_s == pytest.approx(5.2)
+    assert SlewManoeuvre(ramp_s=2.0).for_machine(example, 1.0).ramp_s == 2.0
+    for manoeuvre, clear in ((SlewManoeuvre(ramp_s=2.0), False), (SlewManoeuvre(), True)):
+        run = run_closed_loop(example, 5.0, None, manoeuvre)
+        figures = slew_figures(example, run, run)
+        assert figures.within_pressures is clear
+        # Measured: 320.0 bar (the relief) at 2 s, 258.5 bar at 5.2 s.
+        assert (figures.pressure_max_pa >= example.slew_drive.relief_pressure_pa - 1e5) is not clear
 
 
 @pytest.mark.parametrize("kind", ["zv", "zvd"])

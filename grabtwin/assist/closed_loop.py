@@ -15,6 +15,7 @@ The luff drive holds the boom (its FMU and tracking loop, as in a replay).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Mapping, Protocol
@@ -56,41 +57,98 @@ class SlewManoeuvre:
     slew's end is judged over the last). A loaded motor turns less: the
     target is where the command takes the twin without a controller. The
     rate is the sample machine's (8 deg/s at 65 % valve); machines whose
-    valves are larger for their motors open them less."""
+    valves are larger for their motors open them less.
+
+    ``ramp_s`` None: the machine's own (``for_machine``), the shortest
+    ramp, at least MIN_RAMP_S, over which the drive stops the machine with
+    at most BRAKING_SHARE of its supply pressure. A fixed 2 s stopped the
+    spec's example machine (three times the sample's carriage inertia) at
+    the relief valve and cavitated its other line even without a
+    controller, a stop no operator of that machine can make."""
 
     angle_deg: float = 90.0
     rate_deg_s: float = 8.0
-    ramp_s: float = 2.0
+    ramp_s: float | None = None
     start_s: float = 1.0
     after_stop_periods: float = 4.0
+
+    def for_machine(self, datasheet: Datasheet, luff_rad: float) -> "SlewManoeuvre":
+        """This manoeuvre with its ramp resolved for the machine (see the class docstring)."""
+        if self.ramp_s is not None:
+            return self
+        from grabtwin.assist.damping import valve_flow_gain_rad_s
+
+        rate = self.held_rate_rad_s(valve_flow_gain_rad_s(datasheet, 0.0, 0.0, 1.0))
+        return dataclasses.replace(self, ramp_s=braking_ramp_s(datasheet, rate, luff_rad))
 
     def valve(self, idle_rate_per_valve: float) -> float:
         """The opening held, at most fully open."""
         return min(1.0, math.radians(self.rate_deg_s) / idle_rate_per_valve)
 
+    def held_rate_rad_s(self, idle_rate_per_valve: float) -> float:
+        """The idle motor's slew rate at the opening held."""
+        return self.valve(idle_rate_per_valve) * idle_rate_per_valve
+
+    def _ramp(self) -> float:
+        if self.ramp_s is None:
+            raise ValueError("the manoeuvre's ramp is the machine's: resolve it with for_machine(datasheet, luff)")
+        return self.ramp_s
+
     def hold_s(self, idle_rate_per_valve: float) -> float:
-        rate = self.valve(idle_rate_per_valve) * idle_rate_per_valve
-        hold = math.radians(self.angle_deg) / rate - self.ramp_s
+        rate = self.held_rate_rad_s(idle_rate_per_valve)
+        hold = math.radians(self.angle_deg) / rate - self._ramp()
         if hold < 0.0:
             raise ValueError(f"a {self.angle_deg:g} deg slew at {math.degrees(rate):g} deg/s is shorter than "
-                             f"its {self.ramp_s:g} s ramps")
+                             f"its {self._ramp():g} s ramps")
         return hold
 
     def stop_s(self, idle_rate_per_valve: float) -> float:
         """When the operator's command is back at zero."""
-        return self.start_s + 2.0 * self.ramp_s + self.hold_s(idle_rate_per_valve)
+        return self.start_s + 2.0 * self._ramp() + self.hold_s(idle_rate_per_valve)
 
     def command(self, t: float, idle_rate_per_valve: float) -> float:
         a = t - self.start_s
         hold = self.hold_s(idle_rate_per_valve)
         valve = self.valve(idle_rate_per_valve)
-        if a <= 0.0 or a >= 2.0 * self.ramp_s + hold:
+        if a <= 0.0 or a >= 2.0 * self._ramp() + hold:
             return 0.0
-        if a < self.ramp_s:
-            return valve * a / self.ramp_s
-        if a < self.ramp_s + hold:
+        if a < self._ramp():
+            return valve * a / self._ramp()
+        if a < self._ramp() + hold:
             return valve
-        return valve * (2.0 * self.ramp_s + hold - a) / self.ramp_s
+        return valve * (2.0 * self._ramp() + hold - a) / self._ramp()
+
+
+MIN_RAMP_S = 2.0
+# The share of the supply-to-tank pressure the stop's braking of the rigid
+# machine may take: the rest is the swing's (its rope pull reaches 160 bar
+# per metre at 5 m on the example machine) and the damping's.
+BRAKING_SHARE = 0.5
+
+
+def default_luff_rad(datasheet: Datasheet) -> float:
+    """Where the manoeuvre holds the boom unless told: mid-way in its range."""
+    b = datasheet.boom
+    return math.radians(0.5 * (b.luff_min_deg + b.luff_max_deg))
+
+
+def braking_ramp_s(datasheet: Datasheet, rate_rad_s: float, luff_rad: float) -> float:
+    """The shortest ramp (0.1 s steps, at least MIN_RAMP_S) over which
+    stopping the carriage, the boom and the hanging load as one rigid body
+    from ``rate_rad_s`` takes at most BRAKING_SHARE of the slew drive's
+    supply-to-tank pressure: 2.3 s for the sample machine, 5.2 s for the
+    spec's example machine (tests/test_damping.py)."""
+    from grabtwin.twin.pressures import slew_displacement_m3_per_rad
+    from grabtwin.twin.swing_modes import ideal_drives, plane_system
+
+    cable = datasheet.cable.length_min_m
+    model = mechanical_model(datasheet, cable)
+    system = plane_system(model, "tangential", luff_rad, cable, drives=ideal_drives(datasheet, model, luff_rad))
+    inertia = float(system.mass[system.drive_index, system.drive_index])
+    d = datasheet.slew_drive
+    torque = BRAKING_SHARE * (d.supply_pressure_pa - d.tank_pressure_pa) * slew_displacement_m3_per_rad(d) \
+        * d.mech_efficiency
+    return max(MIN_RAMP_S, math.ceil(10.0 * inertia * abs(rate_rad_s) / torque - 1e-9) / 10.0)
 
 
 class _HoldReference:
@@ -167,8 +225,8 @@ def run_closed_loop(datasheet: Datasheet, cable_length_m: float, controller: Sle
     options = options or ReplayOptions(hydraulics="full", backend=backend)
     if options.hydraulics != "full":
         raise ValueError(f"the closed loop runs in the full twin (hydraulics full), not {options.hydraulics!r}")
-    b = datasheet.boom
-    luff = math.radians(0.5 * (b.luff_min_deg + b.luff_max_deg) if luff_deg is None else luff_deg)
+    luff = default_luff_rad(datasheet) if luff_deg is None else math.radians(luff_deg)
+    manoeuvre = manoeuvre.for_machine(datasheet, luff)
     idle = valve_flow_gain_rad_s(datasheet, 0.0, 0.0, 1.0)
     stop = manoeuvre.stop_s(idle)
     model0 = mechanical_model(datasheet, cable_length_m, options.model)
@@ -281,8 +339,7 @@ def cable_length_for_frequency_error(datasheet: Datasheet, cable_length_m: float
 
     from grabtwin.twin.swing_modes import first_swing_frequencies_hz
 
-    b = datasheet.boom
-    luff = math.radians(0.5 * (b.luff_min_deg + b.luff_max_deg) if luff_deg is None else luff_deg)
+    luff = default_luff_rad(datasheet) if luff_deg is None else math.radians(luff_deg)
     lo, hi = datasheet.cable.length_min_m, datasheet.cable.length_max_m
 
     def freq(length: float) -> float:

@@ -3,7 +3,8 @@ the pressures (through the soft sensor) as the sensor.
 
 The machine measures no swing; the soft sensor (grabtwin.assist.estimator)
 reads the tangential swing x and its rate v from the joints and the
-pressures. The controller adds to the operator's slew valve command what
+pressures, Δp_slew read through the slew drive's load so that it corrects
+the swing while the controller itself moves the slew (CONTROLLER_SENSING). The controller adds to the operator's slew valve command what
 makes the grab's swing decay, and takes back, once the swing is gone, the
 slew it added, so that the slew ends where the operator's command sends it.
 
@@ -63,6 +64,14 @@ FILE_FORMAT = 1
 # column, carriage) stay out of the loop, which closing it on the measured
 # slew directly let in (the valve saturated at 5 m).
 CORRECTION_FRACTION = 0.1
+# The soft sensor as the controller runs it: Δp_slew read through the slew
+# drive's load (estimator.SlewLoad), so that the pressure keeps correcting
+# the swing while the controller itself moves the slew. Read from the model
+# alone, the swing the controller damps is the model's: told a frequency
+# 15 % low, it left 50-64 % of the sample machine's swing at 15 m, the model's
+# own swing gone (BENCHMARKS.md). The map's frequency is not widened: the
+# filter let free to pull it 10 % settled no closer and did worse at 15 m.
+CONTROLLER_SENSING = EstimatorSettings(slew_load_model=True)
 GAIN_KEYS = ("cable_length", "damping_ratio", "frequency_ratio", "pole_ratio")
 # The bounds a gain must lie in: outside them the closed loop is not the one
 # the design describes (a negative damping ratio pumps the swing, a pole
@@ -145,7 +154,7 @@ class DampingController:
     damping, within the valve's range. Never reads grab_x/y/z."""
 
     def __init__(self, datasheet: Datasheet, settings: DampingSettings, *, frequency_map=None,
-                 estimator_settings: EstimatorSettings = EstimatorSettings(), commissioning=None):
+                 estimator_settings: EstimatorSettings = CONTROLLER_SENSING, commissioning=None):
         """``commissioning``: the soft sensor's, on a machine
         (grabtwin.assist.sensor_commissioning; in the twin, none: its map is
         the twin's own)."""

@@ -45,7 +45,24 @@ one sample at a time, as it runs live:
 
 While a joint moves, the pressure carries the drive's own load (inertia,
 friction) far above the swing's part: the estimate in a slew is the
-kinematic one. A sample without a pressure (a dropout, NaN) is a prediction
+kinematic one.
+
+3. **Read through the slew's load** (``EstimatorSettings.slew_load_model``,
+   what the damping controller runs, grabtwin.assist.damping). The
+   controller moves the slew itself and damps the swing before any period
+   of it could be learned from, and a pendulum run from the model alone
+   damped is the model's swing, not the grab's. So the carriage's own load,
+   its inertia at the measured acceleration and its friction at the measured
+   rate (``SlewLoad``, from the twin's linear model), is taken out of
+   Δp_slew, and what is left is read with the twin's pressure per metre of
+   swing, from the first sample on and whenever the operator's lever is
+   centred, the controller's slew or not. The filter follows it with a
+   bandwidth of ``load_observer_bandwidth`` times the swing frequency. The
+   gain is the twin's: exact in the twin, 1.6-2.3x the recorded one on the
+   samples, so on a machine the swing is read proportionally small and the
+   damping acts proportionally softer.
+
+A sample without a pressure (a dropout, NaN) is a prediction
 only. What it achieves, and where it does not yet meet its issue's
 tolerances, is measured by grabtwin.assist.estimate and stated in the
 README ("Reading the swing from the pressures").
@@ -126,6 +143,22 @@ class EstimatorSettings:
     learned_state_sigma: float = 0.05
     # An operator's valve command above this means the joint is being moved.
     moving_valve: float = 0.01
+    # Read Δp_slew through the slew drive's load (see ``SlewLoad``): the
+    # carriage's inertia and slew-ring friction taken out of it and the
+    # twin's pressure per metre of swing taken as its gain, so that the
+    # pressure corrects the tangential swing from the first sample on and
+    # while the slew moves. What a damping controller needs (it moves the
+    # slew itself, and there is no free swing to learn from while it damps
+    # one); exact in the twin, and on a machine as good as the twin's gain
+    # (1.6-2.3x the recorded one on the samples), so the soft sensor on a
+    # log learns its coefficients instead.
+    slew_load_model: bool = False
+    # Read through the slew's load, how fast the pressure pulls the swing's
+    # phase and amplitude, as a fraction of the swing frequency: fast enough
+    # to follow a swing the map's frequency is 15 % off for, slow enough
+    # that the grab's second mode (0.58 Hz at 5 m on the sample machine,
+    # 3.4x the swing's), which the load leaves in the pressure, stays out.
+    load_observer_bandwidth: float = 0.8
 
 
 @dataclass(frozen=True)
@@ -179,6 +212,65 @@ def participation(datasheet: Datasheet, model: MechanicalModel, luff_rad: float,
         coupling = system.mass[swing, system.drive_index]
         out.append(float((system.grab_row[swing] @ shape) * (shape @ coupling) / (shape @ mass @ shape) / tip))
     return abs(sum(out) / len(out))
+
+
+@dataclass(frozen=True)
+class SlewLoad:
+    """Δp_slew as the twin's linear model has it, for a swing x [m] of the
+    grab's centre of mass in the first tangential mode and the carriage's
+    measured rate and acceleration. Torque balance on the carriage, the
+    hanging load's coordinates s in the locked-joint modes q_k
+    (mass-normalised, participation G_k in the slew):
+
+        D_m eta Δp = M_00 theta'' + sum_k G_k q_k'' + F tanh(theta' / w_s) + c theta',
+        q_k'' = -w_k^2 q_k - G_k theta''.
+
+    The first mode is the swing the estimator carries: its term is
+    -G_1 w_1^2 q_1 = D_m eta a x. The higher modes (the grab pitching on its
+    rope: 0.58 Hz at 5 m on the sample machine, 3.4x the swing) follow the
+    slew's acceleration quasi-statically in the swing's band, q_k = -G_k
+    theta'' / w_k^2, so their terms join the carriage's inertia: J = M_00 -
+    G_1^2. F and c are the slew ring's friction and viscous damping as the
+    twin applies them (grabtwin.twin.forces). On the sample machine at 15 m:
+    J / (D_m eta) 1179 bar per rad/s^2, F 11.7 bar, a -52.8 bar/m, where a
+    least-squares fit to the full twin's Δp_slew through a damped slew and
+    stop gives 1184, 10.3 and -47.6 (1.7 bar RMS left); at 5 m 1229 and
+    -110.6 against 1344 and -98.6 (5.5 bar left: the second mode's own
+    swing, which this leaves out)."""
+
+    cable_length_m: float
+    inertia_pa_per_rad_s2: float  # J / (D_m eta)
+    friction_nm: float
+    damping_nm_s: float
+    torque_per_pa: float  # D_m eta
+    gain_pa_per_m: float  # a
+
+    def drive_pa(self, rate_rad_s: float, acceleration_rad_s2: float) -> float:
+        """The part of Δp_slew that moves the carriage, not the swing."""
+        from grabtwin.twin.forces import slew_resistance_nm
+
+        resistance = slew_resistance_nm(rate_rad_s, self.friction_nm, self.damping_nm_s)
+        return self.inertia_pa_per_rad_s2 * acceleration_rad_s2 - resistance / self.torque_per_pa
+
+
+def slew_load(datasheet: Datasheet, model: MechanicalModel, luff_rad: float, cable_length_m: float) -> SlewLoad:
+    """The slew drive's load at this luff and cable length (see SlewLoad)."""
+    from grabtwin.twin.pressures import slew_displacement_m3_per_rad
+
+    drives = ideal_drives(datasheet, model, luff_rad)
+    system = plane_system(model, "tangential", luff_rad, cable_length_m, drives=drives)
+    j = system.drive_index
+    rest = [i for i in range(len(system.kinds)) if i != j]
+    stiffness, mass = system.stiffness[np.ix_(rest, rest)], system.mass[np.ix_(rest, rest)]
+    eigenvalues, shapes = scipy.linalg.eigh(stiffness, mass)  # mass-normalised shapes
+    participation_1 = float(shapes[:, 0] @ system.mass[rest, j])
+    grab_per_q1 = float(system.grab_row[rest] @ shapes[:, 0])
+    d = datasheet.slew_drive
+    torque_per_pa = slew_displacement_m3_per_rad(d) * d.mech_efficiency
+    inertia = float(system.mass[j, j]) - participation_1**2
+    gain = -participation_1 * float(eigenvalues[0]) / grab_per_q1 / torque_per_pa
+    return SlewLoad(float(cable_length_m), inertia / torque_per_pa, model.slew_friction_nm, model.slew_damping_nm_s,
+                    torque_per_pa, gain)
 
 
 @dataclass(frozen=True)
@@ -245,6 +337,26 @@ class _PlaneFilter:
         self._learn_start: float | None = None
         self.highpass = _Highpass()
         self.quiet_since = -math.inf
+        # The pressure read through a known load (SlewLoad): its coefficients
+        # given, no high-pass, the drift started at the first reading.
+        self.load: SlewLoad | None = None
+        self._drift_started = False
+
+    def read_through(self, load: SlewLoad) -> None:
+        """Take the pressure's coefficients from ``load`` from now on."""
+        self.load = load
+        self.coefficients = (load.gain_pa_per_m, 0.0)
+
+    def read_load_free(self, y: float, noise_pa: float, correct: bool) -> None:
+        """One pressure with the load taken out: the drift started at the
+        first (what the swing does not explain then is the drive's static
+        load: a slope, wind), an EKF update where ``correct``."""
+        if not self._drift_started:
+            self.s[3] = y - self.load.gain_pa_per_m * self.s[0]
+            self.P[3, 3] = noise_pa**2
+            self._drift_started = True
+        if correct:
+            self.update(y, noise_pa)
 
     def covariance_step(self, dt: float, x: float, v: float) -> None:
         w = self.s[2]
@@ -255,7 +367,17 @@ class _PlaneFilter:
         F[1, 2] = -(2.0 * w * x + 2.0 * self.zeta * v) * dt
         st = self.settings
         drift = st.drift_pa_per_s * self.w0 / TWO_PI  # per swing period
-        q = np.array([0.0, st.swing_noise_m_s2**2, st.frequency_noise_rad_s**2, drift**2]) * dt
+        swing = st.swing_noise_m_s2**2
+        if self.load is not None:
+            # Read through a known load the pressure is the swing's own
+            # measurement (sigma_x = the pressure noise over the gain), and
+            # the swing's noise is set so that the filter follows it with the
+            # bandwidth asked, as a fraction of its frequency: for a double
+            # integrator measured with noise density r = sigma_x^2 dt the
+            # steady Kalman filter's bandwidth is (q / r)^(1/4).
+            sigma_x = st.pressure_noise_pa / abs(self.load.gain_pa_per_m)
+            swing = (st.load_observer_bandwidth * w) ** 4 * sigma_x**2 * dt
+        q = np.array([0.0, swing, st.frequency_noise_rad_s**2, drift**2]) * dt
         self.P = F @ self.P @ F.T + np.diag(q)
 
     def learn(self, y: float, time_s: float) -> None:
@@ -366,6 +488,7 @@ class SwingEstimator:
         self._filters: dict[str, _PlaneFilter] = {}
         self._z = self._zd = None
         self._last_t = None
+        self._last_slew_rate = math.nan
         self._last: dict[str, float] = {}
 
     def _open(self, cable_m: float, luff: float) -> None:
@@ -391,6 +514,8 @@ class SwingEstimator:
             if plane == "radial" and self.settings.radial_in_phase:
                 phase = 0.0 if PRESSURE_SIGN[plane] > 0 else math.pi
             self._filters[plane] = _PlaneFilter(TWO_PI * f, zeta, self.settings, phase)
+        if self.settings.slew_load_model:
+            self._filters["tangential"].read_through(slew_load(ds, model, luff, cable_m))
 
     @property
     def model(self) -> MechanicalModel | None:
@@ -460,11 +585,19 @@ class SwingEstimator:
             fr.s[0], fr.s[1] = float(er @ x), float(er @ xd)
             moving = is_moving(self.settings, slew_rate, luff_rate, self._value(sample, "valve_slew"),
                                self._value(sample, "valve_luff"))
-            self._correct(ft, self._pressure_t(sample), time_s, dt, moving)
+            if ft.load is not None:
+                self._follow_cable(ft, luff, cable)
+                acceleration = (slew_rate - self._last_slew_rate) / dt
+                lever = self._value(sample, "valve_slew")
+                operating = math.isfinite(lever) and abs(lever) > self.settings.moving_valve
+                self._correct_through_load(ft, self._pressure_t(sample), slew_rate, acceleration, operating)
+            else:
+                self._correct(ft, self._pressure_t(sample), time_s, dt, moving)
             self._correct(fr, self._pressure_r(sample), time_s, dt, moving)
             # The corrected plane states back into the inertial ones.
             self._z = p + ft.s[0] * et + fr.s[0] * er
             self._zd = pd + ft.s[1] * et + fr.s[1] * er
+        self._last_slew_rate = slew_rate
         x = self._z - p
         xd = self._zd - pd
         xt, xr = float(et @ x), float(er @ x)
@@ -472,6 +605,12 @@ class SwingEstimator:
         wt, wr = ft.s[2], fr.s[2]
         return SwingEstimate(xt, xr, wt / TWO_PI, wr / TWO_PI, math.hypot(xt, vt / wt), math.hypot(xr, vr / wr),
                              vt, vr)
+
+    def _follow_cable(self, f: _PlaneFilter, luff: float, cable: float) -> None:
+        """The load's gain goes as 1 / length: rebuilt once the rope has
+        been hoisted or lowered 2 % from where it was built."""
+        if abs(cable / f.load.cable_length_m - 1.0) > 0.02:
+            f.read_through(slew_load(self.datasheet, self._model, luff, cable))
 
     def _rate(self, sample, name: str, angle: float, dt: float | None) -> float:
         value = sample.get(name)
@@ -495,6 +634,20 @@ class SwingEstimator:
     @staticmethod
     def _pressure_r(sample) -> float:
         return _number(sample.get("p_luff_piston"))
+
+    def _correct_through_load(self, f: _PlaneFilter, pressure: float, rate: float, acceleration: float,
+                              operating: bool) -> None:
+        """Δp_slew with the carriage's own load taken out, into the filter
+        (SlewLoad), whenever the operator's lever is centred. While it is
+        not, the operator's motion is measured and the kinematic model runs
+        alone, as it does without the load: reading the pressure then as
+        well moved the sample machine's residuals at 15 m (right cable
+        length, 15 % fast, 15 % slow) from 0.6 / 7.0 / 7.2 % to 0.8 / 8.3 /
+        6.8 %, no better."""
+        if not (math.isfinite(pressure) and math.isfinite(acceleration)):
+            return
+        f.read_load_free(pressure - f.load.drive_pa(rate, acceleration), self.settings.pressure_noise_pa,
+                         correct=not operating)
 
     def _correct(self, f: _PlaneFilter, pressure: float, time_s: float, dt: float, moving: bool) -> None:
         """One plane's pressure into its filter: learned from once the joints

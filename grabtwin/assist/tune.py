@@ -84,10 +84,17 @@ from grabtwin.assist.closed_loop import (
     SlewFigures,
     SlewManoeuvre,
     cable_length_for_frequency_error,
+    default_luff_rad,
     run_closed_loop,
     slew_figures,
 )
-from grabtwin.assist.damping import GAIN_BOUNDS, DampingGains, DampingSettings, valve_flow_gain_rad_s
+from grabtwin.assist.damping import (
+    CONTROLLER_SENSING,
+    GAIN_BOUNDS,
+    DampingGains,
+    DampingSettings,
+    valve_flow_gain_rad_s,
+)
 
 __all__ = [
     "BOX",
@@ -344,6 +351,9 @@ def _store_key(ds, backend: str, lengths, runs: int, refine: int, manoeuvre: Sle
         "frequency_errors": list(FREQUENCY_ERRORS),
         "pid_kp_scan": list(PID_KP_SCAN),
         "series_step": SERIES_STEP,
+        # The soft sensor the controller reads the swing through: its
+        # settings change every closed loop.
+        "sensing": dataclasses.asdict(CONTROLLER_SENSING),
     }
 
 
@@ -670,6 +680,9 @@ def tune(datasheet_path: str | Path, out_dir: str | Path, *, cable_lengths: str 
     datasheet_path = Path(datasheet_path)
     ds = load_datasheet(datasheet_path)  # DatasheetError (a ValueError) names the file, the field, the problem
     try:
+        # The ramp is the machine's unless given (SlewManoeuvre.for_machine);
+        # resolved here, so that the store's key holds the one the runs make.
+        manoeuvre = manoeuvre.for_machine(ds, default_luff_rad(ds))
         manoeuvre.stop_s(valve_flow_gain_rad_s(ds, 0.0, 0.0, 1.0))
         if not manoeuvre.after_stop_periods >= 1.0:
             raise ValueError(f"after_stop_periods {manoeuvre.after_stop_periods:g}: the residual is judged over "
