@@ -130,9 +130,10 @@ DEFAULT_REFINE = 12
 BOX = {"damping_ratio": (0.2, 1.2), "frequency_ratio": (0.6, 1.3), "pole_ratio": (0.2, 2.0)}
 GAIN_NAMES = tuple(BOX)
 # The design's first point at every length (run index 0 of the doe phase).
-# On the sample machine at 15 m it meets every target but the added time
-# (1.07 periods, BENCHMARKS.md), where 8 design points had found none clear
-# of relief.
+# On the sample machine at 15 m it costs 0.047 (0.6 % residual, 1.02
+# periods added: BENCHMARKS.md, the damping benchmark), the refinement's
+# start there; the first tune without it had found, with 8 design points,
+# none clear of relief.
 TEXTBOOK_GAINS = {"damping_ratio": 0.7, "frequency_ratio": 1.0, "pole_ratio": 1.0}
 FREQUENCY_ERRORS = (0.0, 0.15, -0.15)
 PID_KP_SCAN = (0.05, 0.05 + 0.25 / 3.0, 0.05 + 0.5 / 3.0, 0.3)  # 4 values evenly over [0.05, 0.3] valve per MPa
