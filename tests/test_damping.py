@@ -141,7 +141,7 @@ def test_the_slew_load_explains_the_pressure_the_swing_does_not(sample_machine, 
     after = t > damped.stop_s + 0.5
     assert np.std(dp[after]) > 15e5
     assert np.std(left[after]) < 2.0e5
-    assert abs(np.mean(left[after])) < 0.2e5
+    assert abs(np.mean(left[after])) < 0.1e5
 
 
 def test_the_standard_stop_is_one_the_machines_drive_can_brake():
@@ -157,12 +157,14 @@ def test_the_standard_stop_is_one_the_machines_drive_can_brake():
     assert SlewManoeuvre().for_machine(sample, default_luff_rad(sample)).ramp_s == pytest.approx(2.3)
     assert SlewManoeuvre().for_machine(example, default_luff_rad(example)).ramp_s == pytest.approx(5.2)
     assert SlewManoeuvre(ramp_s=2.0).for_machine(example, 1.0).ramp_s == 2.0
-    for manoeuvre, clear in ((SlewManoeuvre(ramp_s=2.0), False), (SlewManoeuvre(), True)):
-        run = run_closed_loop(example, 5.0, None, manoeuvre)
-        figures = slew_figures(example, run, run)
-        assert figures.within_pressures is clear
-        # Measured: 320.0 bar (the relief) at 2 s, 258.5 bar at 5.2 s.
-        assert (figures.pressure_max_pa >= example.slew_drive.relief_pressure_pa - 1e5) is not clear
+    relief = example.slew_drive.relief_pressure_pa
+    fixed = run_closed_loop(example, 5.0, None, SlewManoeuvre(ramp_s=2.0))
+    own = run_closed_loop(example, 5.0, None, SlewManoeuvre())
+    # Measured: 320.0 bar (the relief) at 2 s, 258.5 bar at 5.2 s.
+    assert not slew_figures(example, fixed, fixed).within_pressures
+    assert max(fixed.columns["p_slew_a"].max(), fixed.columns["p_slew_b"].max()) >= relief - 1e5
+    assert slew_figures(example, own, own).within_pressures
+    assert max(own.columns["p_slew_a"].max(), own.columns["p_slew_b"].max()) < relief - 50e5
 
 
 @pytest.mark.parametrize("kind", ["zv", "zvd"])

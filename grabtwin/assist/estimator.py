@@ -81,6 +81,7 @@ import scipy.linalg
 from grabtwin.assist.sensor_commissioning import SensorCommissioning
 from grabtwin.io.datasheet import Datasheet
 from grabtwin.model.parameters import MechanicalModel, mechanical_model
+from grabtwin.twin.forces import slew_resistance_nm
 from grabtwin.twin.swing_modes import SwingFrequencyMap, ideal_drives, linear_swing_modes, plane_system
 
 PLANES = ("tangential", "radial")
@@ -247,8 +248,6 @@ class SlewLoad:
 
     def drive_pa(self, rate_rad_s: float, acceleration_rad_s2: float) -> float:
         """The part of Δp_slew that moves the carriage, not the swing."""
-        from grabtwin.twin.forces import slew_resistance_nm
-
         resistance = slew_resistance_nm(rate_rad_s, self.friction_nm, self.damping_nm_s)
         return self.inertia_pa_per_rad_s2 * acceleration_rad_s2 - resistance / self.torque_per_pa
 
