@@ -11,6 +11,9 @@ module imports nothing heavy at import time.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import signal
+import threading
 from pathlib import Path
 
 __all__ = [
@@ -24,6 +27,7 @@ __all__ = [
     "positive_float",
     "positive_int",
     "replay_options",
+    "stop_on_signals",
 ]
 
 EXIT_OK = 0
@@ -121,3 +125,29 @@ def add_replay_arguments(p: argparse.ArgumentParser, *, backend: bool = True) ->
                    help="FMU mapping for the luff drive (default: grabtwin's own FMU); needs --hydraulics full")
     p.add_argument("--segments", type=positive_int, default=None, metavar="N",
                    help="rope segments (default: one per 12.5 m of rope, see README)")
+
+
+@contextlib.contextmanager
+def stop_on_signals(stop: threading.Event):
+    """Within the block, SIGINT and SIGTERM set ``stop`` (the previous
+    handlers are put back after it; outside the main thread, where handlers
+    cannot be installed, nothing changes).
+
+    The handler sets the event from a thread of its own: it runs in the main
+    thread between two bytecodes, possibly while that thread holds the
+    event's lock inside ``stop.wait()``, and ``Event.set`` taking that lock
+    there waits for itself forever (``grabtwin stream --loop`` hung so on
+    SIGINT, once in a CI run)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield stop
+        return
+
+    def handler(signum, frame):
+        threading.Thread(target=stop.set, name="stop-on-signal", daemon=True).start()
+
+    previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield stop
+    finally:
+        for s, old in previous.items():
+            signal.signal(s, old)

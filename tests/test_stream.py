@@ -267,3 +267,22 @@ def test_resolve_address_accepts_ipv4_and_bracketed_ipv6():
     assert family == socket.AF_INET and sockaddr == ("127.0.0.1", 5005)
     with pytest.raises(BadAddress):
         resolve_address("127.0.0.1:-1")
+
+
+def test_a_signal_that_lands_while_the_stop_event_is_locked_still_stops():
+    """The commands' SIGINT/SIGTERM handler (grabtwin.cli_args.stop_on_signals)
+    runs in the main thread between two bytecodes, possibly while that thread
+    holds the stop event's lock inside ``stop.wait()``: setting the event
+    there took the lock again and hung (``grabtwin stream --loop``, once in
+    CI). Here the signal lands with the lock held on purpose (the event's
+    condition, a CPython detail); the event is set once it is released."""
+    import os
+
+    from grabtwin.cli_args import stop_on_signals
+
+    with stop_on_signals(threading.Event()) as stop:
+        with stop._cond:
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.05)  # the handler has run: a plain stop.set() would never have returned
+            assert not stop.is_set()
+        assert stop.wait(5.0)

@@ -4,7 +4,6 @@ with --realtime / --cpu, grabtwin.live.priority applied before it starts)."""
 from __future__ import annotations
 
 import argparse
-import signal
 import threading
 from pathlib import Path
 
@@ -83,7 +82,7 @@ def register(sub) -> None:
 
 
 def cmd_live(args) -> int:
-    from grabtwin.cli_args import replay_options
+    from grabtwin.cli_args import replay_options, stop_on_signals
     from grabtwin.io.datasheet import load_datasheet as _load_datasheet
     from grabtwin.live.runtime import LiveOptions, run_live
 
@@ -104,16 +103,11 @@ def cmd_live(args) -> int:
         from grabtwin.live.priority import apply_realtime
 
         apply_realtime(args.realtime)
-    stop = threading.Event()
-    previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
+    with stop_on_signals(threading.Event()) as stop:
         def ready(address):
             print(f"listening on udp://{address[0]}:{address[1]}", flush=True)
 
         summary = run_live(ds, options, stop=stop, ready=ready)
-    finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
     d = summary.as_dict()
     print(f"stopped: {d['accepted']} accepted, {d['malformed']} malformed, {d['duplicate']} duplicate, "
           f"{d['lost']} lost; lateness p99 {d['lateness_p99_s'] * 1e3:.2f} ms, {d['overruns']} overruns; "

@@ -11,7 +11,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import signal
 import socket
 import sys
 import threading
@@ -345,15 +344,10 @@ def _speed(text: str) -> float:
 
 
 def cmd_stream(args) -> int:
-    from grabtwin.cli_args import EXIT_FAILED, BadInput
+    from grabtwin.cli_args import EXIT_FAILED, BadInput, stop_on_signals
     from grabtwin.io.machine_log import read_log
 
-    stop = threading.Event()
-    handlers = {}
-    if threading.current_thread() is threading.main_thread():
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            handlers[sig] = signal.signal(sig, lambda signum, frame: stop.set())
-    try:
+    with stop_on_signals(threading.Event()) as stop:
         try:
             resolve_address(args.to)
         except BadAddress as exc:
@@ -364,9 +358,6 @@ def cmd_stream(args) -> int:
         except OSError as exc:
             print(f"grabtwin stream: failed: sending to {args.to}: {exc}", file=sys.stderr)
             return EXIT_FAILED
-    finally:
-        for sig, previous in handlers.items():
-            signal.signal(sig, previous)
     how = "stopped" if report.stopped else "done"
     print(f"{how}: sent {report.sent} samples of {args.log} to {args.to} in {report.wall_s:.2f} s "
           f"({report.passes} full pass{'es' * (report.passes != 1)}, speed {args.speed:g}, "

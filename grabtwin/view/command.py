@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import signal
 import threading
 
 EXAMPLE_SOURCES = "udp://HOST:PORT (what grabtwin live --publish sends to), a recording directory or a machine log"
@@ -31,7 +30,7 @@ def register(sub) -> None:
 
 
 def cmd_view(args) -> int:
-    from grabtwin.cli_args import BadInput, replay_options
+    from grabtwin.cli_args import BadInput, replay_options, stop_on_signals
     from grabtwin.view.server import ViewOptions, serve
     from grabtwin.view.source import default_datasheet
 
@@ -44,12 +43,7 @@ def cmd_view(args) -> int:
                            f"only a log with its NAME.toml beside it has a default)")
         datasheet = default_datasheet(args.source)
     options = replay_options(args)
-    stop = threading.Event()
-    previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
+    with stop_on_signals(threading.Event()) as stop:
         serve(args.source, datasheet=datasheet, options=ViewOptions(host=args.host, port=args.port, speed=args.speed),
               replay_options=options, stop=stop, ready=lambda url: print(f"serving {url}", flush=True))
-    finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
     return 0
