@@ -4,9 +4,10 @@ the pressures (through the soft sensor) as the sensor.
 The machine measures no swing; the soft sensor (grabtwin.assist.estimator)
 reads the tangential swing x and its rate v from the joints and the
 pressures, Δp_slew read through the slew drive's load so that it corrects
-the swing while the controller itself moves the slew (CONTROLLER_SENSING). The controller adds to the operator's slew valve command what
-makes the grab's swing decay, and takes back, once the swing is gone, the
-slew it added, so that the slew ends where the operator's command sends it.
+the swing while the controller itself moves the slew (CONTROLLER_SENSING).
+The controller adds to the operator's slew valve command what makes the
+grab's swing decay, and takes back, once the swing is gone, the slew it
+added, so that the slew ends where the operator's command sends it.
 
 The design model, per plane (tangential), in the estimator's coordinates:
 the grab swings about the boom tip with angular frequency w, participation

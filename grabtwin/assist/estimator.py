@@ -582,12 +582,11 @@ class SwingEstimator:
             x, xd = self._z - p, self._zd - pd
             ft.s[0], ft.s[1] = float(et @ x), float(et @ xd)
             fr.s[0], fr.s[1] = float(er @ x), float(er @ xd)
-            moving = is_moving(self.settings, slew_rate, luff_rate, self._value(sample, "valve_slew"),
-                               self._value(sample, "valve_luff"))
+            lever = self._value(sample, "valve_slew")
+            moving = is_moving(self.settings, slew_rate, luff_rate, lever, self._value(sample, "valve_luff"))
             if ft.load is not None:
                 self._follow_cable(ft, luff, cable)
                 acceleration = (slew_rate - self._last_slew_rate) / dt
-                lever = self._value(sample, "valve_slew")
                 operating = math.isfinite(lever) and abs(lever) > self.settings.moving_valve
                 self._correct_through_load(ft, self._pressure_t(sample), slew_rate, acceleration, operating)
             else:
