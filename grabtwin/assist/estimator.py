@@ -215,6 +215,10 @@ def participation(datasheet: Datasheet, model: MechanicalModel, luff_rad: float,
     return abs(sum(out) / len(out))
 
 
+# The rope's relative change past which the slew load is rebuilt (followed_load).
+LOAD_FOLLOWS_CABLE = 0.02
+
+
 @dataclass(frozen=True)
 class SlewLoad:
     """Δp_slew as the twin's linear model has it, for a swing x [m] of the
@@ -270,6 +274,16 @@ def slew_load(datasheet: Datasheet, model: MechanicalModel, luff_rad: float, cab
     gain = -participation_1 * float(eigenvalues[0]) / grab_per_q1 / torque_per_pa
     return SlewLoad(float(cable_length_m), inertia / torque_per_pa, model.slew_friction_nm, model.slew_damping_nm_s,
                     torque_per_pa, gain)
+
+
+def followed_load(load: SlewLoad, datasheet: Datasheet, model: MechanicalModel, luff_rad: float,
+                  cable_length_m: float) -> SlewLoad:
+    """``load``, or the load rebuilt at this cable length once the rope has
+    been hoisted or lowered LOAD_FOLLOWS_CABLE from where it was built (its
+    gain goes as 1 / length)."""
+    if abs(cable_length_m / load.cable_length_m - 1.0) > LOAD_FOLLOWS_CABLE:
+        return slew_load(datasheet, model, luff_rad, cable_length_m)
+    return load
 
 
 @dataclass(frozen=True)
@@ -442,6 +456,24 @@ class _PlaneFilter:
         self.s[2] = min(max(self.s[2], 0.5 * self.w0), 2.0 * self.w0)
 
 
+def free_swing_step(z: np.ndarray, zd: np.ndarray, tip: np.ndarray, tip_rate: np.ndarray, slew_rad: float,
+                    w_t: float, zeta_t: float, w_r: float, zeta_r: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """The grab's swing over one sample, in the horizontal plane and the
+    inertial frame: Z = X + gamma P (X the grab, P the boom tip, both scaled
+    as in ``participation``) pulled back under the tip in each of the boom's
+    planes at that plane's frequency and damping, the planes turning with
+    the slew. Returns the new (Z, Z')."""
+    c, s = math.cos(slew_rad), math.sin(slew_rad)
+    er, et = np.array([c, s]), np.array([-s, c])
+    x, xd = z - tip, zd - tip_rate
+    xt, xr, vt, vr = float(et @ x), float(er @ x), float(et @ xd), float(er @ xd)
+    acc = -(w_r * w_r * xr + 2.0 * zeta_r * w_r * vr) * er - (w_t * w_t * xt + 2.0 * zeta_t * w_t * vt) * et
+    # Semi-implicit Euler: symplectic, its frequency error (w dt)^2/24 is
+    # 2e-6 at 100 Hz.
+    zd = zd + dt * acc
+    return z + dt * zd, zd
+
+
 def sensor_map(datasheet: Datasheet, model: MechanicalModel) -> SwingFrequencyMap:
     """The frequency map the estimator runs on when it is given none. The
     joints' measured motion is the model's input, so its frequencies are the
@@ -570,13 +602,8 @@ class SwingEstimator:
         else:
             x, xd = self._z - p, self._zd - pd
             xt, xr, vt, vr = float(et @ x), float(er @ x), float(et @ xd), float(er @ xd)
-            wt, wr = ft.s[2], fr.s[2]
-            acc = (-(wr * wr * xr + 2.0 * fr.zeta * wr * vr) * er
-                   - (wt * wt * xt + 2.0 * ft.zeta * wt * vt) * et)
-            # Semi-implicit Euler: symplectic, its frequency error (w dt)^2/24
-            # is 2e-6 at 100 Hz.
-            self._zd = self._zd + dt * acc
-            self._z = self._z + dt * self._zd
+            self._z, self._zd = free_swing_step(self._z, self._zd, p, pd, slew, ft.s[2], ft.zeta, fr.s[2], fr.zeta,
+                                                dt)
             ft.covariance_step(dt, xt, vt)
             fr.covariance_step(dt, xr, vr)
             x, xd = self._z - p, self._zd - pd
@@ -605,10 +632,9 @@ class SwingEstimator:
                              vt, vr)
 
     def _follow_cable(self, f: _PlaneFilter, luff: float, cable: float) -> None:
-        """The load's gain goes as 1 / length: rebuilt once the rope has
-        been hoisted or lowered 2 % from where it was built."""
-        if abs(cable / f.load.cable_length_m - 1.0) > 0.02:
-            f.read_through(slew_load(self.datasheet, self._model, luff, cable))
+        load = followed_load(f.load, self.datasheet, self._model, luff, cable)
+        if load is not f.load:
+            f.read_through(load)
 
     def _rate(self, sample, name: str, angle: float, dt: float | None) -> float:
         value = sample.get(name)
