@@ -44,10 +44,10 @@ def test_the_controller_damps_the_swing_in_the_full_twin(sample_machine, uncontr
     operator's command alone takes it."""
     figures = slew_figures(sample_machine, damped, uncontrolled)
     # Uncontrolled the grab still swings 1.5 m 10 s after the stop (its own
-    # damping is ~1e-3); measured with the hand-set gains: 0.59 % of it.
+    # damping is ~1e-3); measured with the hand-set gains: 0.55 % of it.
     assert _residual_m(uncontrolled) > 1.0
     assert figures.residual_ratio < 0.02
-    # Measured -0.08 deg: the controller gives back the slew it added.
+    # Measured -0.07 deg: the controller gives back the slew it added.
     assert abs(figures.end_error_deg) < 0.3
     assert figures.within_pressures
     assert -1.0 <= figures.valve_min and figures.valve_max <= 1.0
@@ -113,8 +113,8 @@ def test_a_wrong_cable_length_is_read_back_from_the_pressures(sample_machine, un
         controller = _NoisyRate(controller, rate_noise)
     wrong = run_closed_loop(sample_machine, CABLE_M, controller, fed_cable_length_m=told)
     figures = slew_figures(sample_machine, wrong, uncontrolled)
-    # Measured: 7.0 % and 7.2 % (0.59 % with the right length), ends +0.01
-    # and -0.10 deg; with the rate's noise 7.5 % and -0.11 deg (the filter's
+    # Measured: 7.4 % and 6.3 % (0.55 % with the right length), ends -0.23
+    # and -0.22 deg; with the rate's noise 6.5 % and -0.22 deg (the filter's
     # bandwidth, 0.8 of the swing frequency, averages the noise down).
     assert figures.residual_ratio < 0.10
     assert abs(figures.end_error_deg) < 0.3
@@ -142,6 +142,104 @@ def test_the_slew_load_explains_the_pressure_the_swing_does_not(sample_machine, 
     assert np.std(dp[after]) > 15e5
     assert np.std(left[after]) < 2.0e5
     assert abs(np.mean(left[after])) < 0.1e5
+
+
+@pytest.fixture(scope="module")
+def uncontrolled_40m(sample_machine):
+    return run_closed_loop(sample_machine, 40.0)
+
+
+def test_the_grab_swings_in_the_turning_boom_plane(sample_machine, uncontrolled_40m):
+    """The swing the slew owed is reckoned with (grabtwin.assist.
+    operator_slew) is the grab in the horizontal plane under the tip, as the
+    soft sensor carries it: driven by the twin's own slew at 40 m it
+    follows the twin's tangential swing. A planar pendulum, the tip moving
+    on a line, does not: over a 90 deg slew the boom's plane turns under
+    the swing."""
+    from grabtwin.assist.estimator import free_swing_step, participation
+    from grabtwin.model.parameters import mechanical_model, tip_position_m
+
+    run = uncontrolled_40m
+    model = mechanical_model(sample_machine, 40.0)
+    gamma = participation(sample_machine, model, run.luff_rad, 40.0)
+    radius = gamma * tip_position_m(model, run.luff_rad)[0]
+    w = 2.0 * math.pi / run.period_s
+    t, slew, rate = run.columns["time"], run.fed["slew_angle"], run.fed["slew_rate"]
+    truth = run.columns["swing_tangential"]
+
+    def swing(turning: bool) -> np.ndarray:
+        out = np.zeros_like(t)
+        z = zd = None
+        for k in range(len(t)):
+            if turning:  # the tip on its circle, the boom's plane turning with it
+                plane = slew[k]
+                tip = radius * np.array([math.cos(plane), math.sin(plane)])
+            else:  # the tip on a line, the plane fixed
+                plane = 0.0
+                tip = radius * np.array([1.0, slew[k]])
+            tangent = np.array([-math.sin(plane), math.cos(plane)])
+            tip_rate = radius * rate[k] * tangent
+            if z is None:
+                z, zd = tip.copy(), tip_rate.copy()
+            else:
+                z, zd = free_swing_step(z, zd, tip, tip_rate, plane, w, 0.0, w, 0.0, t[k] - t[k - 1])
+            out[k] = float(tangent @ (z - tip))
+        return out
+
+    after = t > run.stop_s
+    rms = float(np.sqrt(np.mean(truth**2)))
+    turning, planar = swing(True), swing(False)
+    # Measured: 0.032 m RMS off of 2.07 m in the turning plane, 1.44 m
+    # planar; after the stop 3.27 m and 2.07 m of amplitude against the
+    # twin's 3.25 m.
+    assert np.sqrt(np.mean((turning - truth) ** 2)) < 0.025 * rms
+    assert np.sqrt(np.mean((planar - truth) ** 2)) > 0.5 * rms
+    assert np.max(np.abs(turning[after])) == pytest.approx(np.max(np.abs(truth[after])), rel=0.01)
+    assert np.max(np.abs(planar[after])) < 0.7 * np.max(np.abs(truth[after]))
+
+
+def test_the_slew_owed_is_what_the_controller_moved_the_carriage(sample_machine, uncontrolled_40m):
+    """At 40 m with gains that damp hard, the slew the controller owes the
+    operator (grabtwin.assist.operator_slew) against the truth: the damped
+    run's slew less the uncontrolled run's, both under the same operator
+    command. The operator's command alone, through the valve's law at the
+    damped machine's pressures, goes 2.0 deg further than at the undamped
+    machine's: damping the swing changes what the operator's command does,
+    and that is the part the controller must give back too. The slew then
+    ends at its target and within one swing period."""
+    from grabtwin.assist.damping import DampingGains, DampingSettings, valve_flow_gain_rad_s
+    from grabtwin.model.parameters import mechanical_model, tip_position_m
+
+    length = 40.0
+    settings = DampingSettings((DampingGains(length, 0.6, 1.2, 1.5),))
+    uncontrolled = uncontrolled_40m
+    damped = run_closed_loop(sample_machine, length, DampingController(sample_machine, settings))
+    t = damped.columns["time"]
+    dt = t[1] - t[0]
+
+    def operator_part_deg(run) -> float:
+        c = run.columns
+        gain = [valve_flow_gain_rad_s(sample_machine, a, b, u)
+                for a, b, u in zip(c["p_slew_a"], c["p_slew_b"], c["valve_operator"])]
+        return math.degrees(float(np.sum(c["valve_operator"] * np.asarray(gain)) * dt))
+
+    # Measured: 2.03 deg.
+    assert operator_part_deg(damped) - operator_part_deg(uncontrolled) > 1.5
+    radius = tip_position_m(mechanical_model(sample_machine, length), damped.luff_rad)[0]
+    truth = radius * (damped.columns["slew_angle"] - uncontrolled.columns["slew_angle"])
+    owed = damped.outputs["controller_displacement_m"]
+    error = owed - truth
+    # Measured: 0.041 m RMS of 0.499 m (8 %), the largest 0.145 m, 0.013 m
+    # at the end (0.08 deg at the tip's 9.4 m).
+    assert np.sqrt(np.mean(truth**2)) > 0.4
+    assert np.sqrt(np.mean(error**2)) < 0.1 * np.sqrt(np.mean(truth**2))
+    assert abs(error[-1]) < 0.03
+    figures = slew_figures(sample_machine, damped, uncontrolled)
+    # Measured: ends -0.20 deg off, 0.78 periods added, 2.1 % left.
+    assert abs(figures.end_error_deg) < 0.3
+    assert figures.added_periods < 1.0
+    assert figures.residual_ratio < 0.05
+    assert figures.within_pressures
 
 
 def test_the_standard_stop_is_one_the_machines_drive_can_brake():

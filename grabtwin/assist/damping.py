@@ -27,15 +27,16 @@ a real pole a = r_a w, which brings D back to zero:
 
 y' = v + gamma u holds u itself, so u = -(k1 y + k2 v + k3 D) / (1 + gamma k2).
 The tip velocity u becomes a slew rate u / r (r the tip's radius) and a
-valve command at the valve's no-load flow gain. D is the integral of what
-the controller's own command did, at the flow gain of the line pressures
-measured then (the orifice law of the slew FMU's valve, both metering edges
-in series: the same command moves a loaded motor less than an idle one),
-corrected at CORRECTION_FRACTION of the swing frequency towards the measured
-slew less the operator's part of it (the operator's command through the
-same law), so that the valve model's error does not stay in the slew's end.
-Closing D on the measured slew directly let the drive's own dynamics into
-the loop: the valve saturated at 5 m.
+valve command at the valve's no-load flow gain. D is the slew the
+controller owes the operator (grabtwin.assist.operator_slew): the slew
+drive run as a model twice from the same measurements, with the command
+sent and with the operator's alone, D their difference at the tip. The
+valve is not pressure-compensated, so damping the swing changes what the
+operator's own command does; integrating the operator's part through the
+valve's law at the measured (damped) pressures instead left the slew's end
+1.2-1.9 deg off at 40 m once the gains damped hard. Closing D on the
+measured slew directly let the drive's own dynamics into the loop: the
+valve saturated at 5 m.
 
 The gains are scheduled over the cable length (DampingGains at a few
 lengths, interpolated, held beyond the ends): the frequency w itself comes
@@ -55,16 +56,17 @@ from typing import Mapping
 
 import numpy as np
 
-from grabtwin.assist.estimator import EstimatorSettings, SwingEstimator
+from grabtwin.assist.estimator import EstimatorSettings, SwingEstimator, followed_load, slew_load
+from grabtwin.assist.operator_slew import OperatorSlew
 from grabtwin.io.datasheet import Datasheet, load_datasheet
 from grabtwin.model.parameters import tip_position_m
 
 FILE_FORMAT = 1
-# The corner of D's correction by the measured slew, as a fraction of the
-# swing's angular frequency: slow enough that the drive's own dynamics (oil
-# column, carriage) stay out of the loop, which closing it on the measured
-# slew directly let in (the valve saturated at 5 m).
-CORRECTION_FRACTION = 0.1
+# What the controller computes from its gains and samples: raised with every
+# change that moves its commands, so that a tune's run store (grabtwin.assist.
+# tune) never resumes with runs of an older controller. 2: the slew owed
+# measured against the undamped machine's model (operator_slew).
+CONTROLLER_VERSION = 2
 # The soft sensor as the controller runs it: Δp_slew read through the slew
 # drive's load (estimator.SlewLoad), so that the pressure keeps correcting
 # the swing while the controller itself moves the slew. Read from the model
@@ -174,14 +176,23 @@ class DampingController:
         return cls(datasheet, settings, **kwargs)
 
     def reset(self) -> None:
-        """Forget the swing and the slew given back; the next sample starts
-        again with the grab at rest under the tip."""
+        """Forget the swing and the slew owed; the next sample starts again
+        with the grab at rest under the tip."""
         self._estimator.reset()
-        self._slew0: float | None = None  # the slew angle at the first sample
-        self._operator_rad = 0.0  # the slew the operator's command has made since (the valve model's)
-        self._commanded_m = 0.0  # the tip displacement the controller's own command has made (the valve model's)
-        self._correction_m = 0.0  # what the measured slew says the integral misses (low-passed)
-        self._last: tuple[float, float, float] | None = None  # (time, operator's and controller's slew rates)
+        self._owed: OperatorSlew | None = None
+        self._last: tuple[float, float, float, float] | None = None  # (time, slew rate, operator's, sent)
+
+    def _operator_slew(self, luff: float, cable: float) -> OperatorSlew:
+        """The slew owed, its load following the rope's length as the soft sensor's does."""
+        model = self._estimator.model
+        if self._owed is None:
+            d = self.datasheet.slew_drive
+            self._owed = OperatorSlew(slew_load(self.datasheet, model, luff, cable),
+                                      d.supply_pressure_pa - d.tank_pressure_pa, self._idle_gain,
+                                      self._estimator.participation)
+        else:
+            self._owed.load = followed_load(self._owed.load, self.datasheet, model, luff, cable)
+        return self._owed
 
     def step(self, time_s: float, sample: Mapping[str, float]) -> dict[str, float]:
         operator = sample.get("valve_slew")
@@ -190,40 +201,37 @@ class DampingController:
                              f"in every sample, got {operator!r}")
         estimate = self._estimator.step(time_s, sample)
         slew = self._estimator.last_value(sample, "slew_angle")
+        rate = self._estimator.last_value(sample, "slew_rate")
         luff = self._estimator.last_value(sample, "luff_angle")
         cable = self._estimator.last_value(sample, "cable_length")
-        if self._slew0 is None:
-            self._slew0 = slew
         radius = tip_position_m(self._estimator.model, luff)[0]
         w = 2.0 * math.pi * estimate.freq_tangential
-        if self._last is not None:  # what the commands did over the interval since
-            t_last, operator_rate, added_rate = self._last
-            step = time_s - t_last
-            self._operator_rad += operator_rate * step
-            self._commanded_m += radius * added_rate * step
-            # D is the controller's commanded displacement (fast, as the design
-            # model has it) corrected, well below the swing, towards the
-            # measured slew less the operator's part: the valve model's error
-            # would otherwise stay in the slew's end.
-            measured = radius * (slew - self._slew0 - self._operator_rad)
-            blend = min(1.0, CORRECTION_FRACTION * w * step)
-            self._correction_m += blend * (measured - self._commanded_m - self._correction_m)
+        owed = self._operator_slew(luff, cable)
+        if self._last is None:
+            dt, acceleration, last_operator, last_sent = None, math.nan, operator, operator
+        else:  # the interval just ended, over which the last commands were held
+            t_last, rate_last, last_operator, last_sent = self._last
+            dt = time_s - t_last
+            acceleration = (rate - rate_last) / dt if dt > 0.0 else math.nan
+        pressure = _pressure(sample, "p_slew_a") - _pressure(sample, "p_slew_b")
+        d = radius * owed.step(dt, slew=slew, rate=rate, acceleration=acceleration, pressure_pa=pressure,
+                               radius_m=radius, operator=last_operator, sent=last_sent, w_t=w,
+                               w_r=2.0 * math.pi * estimate.freq_radial)
         gamma = self._estimator.participation
-        gains = self.settings.at(cable)
-        k1, k2, k3 = gains.feedback(w, gamma)
-        d = self._commanded_m + self._correction_m
+        k1, k2, k3 = self.settings.at(cable).feedback(w, gamma)
         x, v = estimate.swing_tangential, estimate.rate_tangential
         u = -(k1 * (x + gamma * d) + k2 * v + k3 * d) / (1.0 + gamma * k2)  # tip velocity [m/s]
         limit = self.settings.valve_limit
-        p_a, p_b = sample.get("p_slew_a", math.nan), sample.get("p_slew_b", math.nan)
-        # The command that gives u at no load; the gains under load are what
-        # the slews made are integrated with.
+        # The command that gives u at no load: the load's share is in D.
         valve = min(max(operator + u / (radius * self._idle_gain), -limit), limit)
-        added = valve - operator
-        self._last = (time_s, valve_flow_gain_rad_s(self.datasheet, p_a, p_b, operator) * operator,
-                      valve_flow_gain_rad_s(self.datasheet, p_a, p_b, valve) * added)
+        self._last = (time_s, rate, operator, valve)
         return {"valve_slew": valve, "damping_valve": valve - operator, "controller_displacement_m": d,
                 **estimate.as_dict()}
+
+
+def _pressure(sample: Mapping[str, float], name: str) -> float:
+    value = sample.get(name)
+    return math.nan if value is None else float(value)
 
 
 # -- the damping file -----------------------------------------------------------

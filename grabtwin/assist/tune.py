@@ -90,6 +90,7 @@ from grabtwin.assist.closed_loop import (
 )
 from grabtwin.assist.damping import (
     CONTROLLER_SENSING,
+    CONTROLLER_VERSION,
     GAIN_BOUNDS,
     DampingGains,
     DampingSettings,
@@ -355,6 +356,7 @@ def _store_key(ds, backend: str, lengths, runs: int, refine: int, manoeuvre: Sle
         # The soft sensor the controller reads the swing through: its
         # settings change every closed loop.
         "sensing": dataclasses.asdict(CONTROLLER_SENSING),
+        "controller_version": CONTROLLER_VERSION,
     }
 
 
