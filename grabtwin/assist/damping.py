@@ -56,7 +56,13 @@ from typing import Mapping
 
 import numpy as np
 
-from grabtwin.assist.estimator import EstimatorSettings, SwingEstimator, followed_load, slew_load
+from grabtwin.assist.estimator import (
+    EstimatorSettings,
+    SwingEstimator,
+    followed_load,
+    slew_load,
+    slew_pressure_pa,
+)
 from grabtwin.assist.operator_slew import OperatorSlew
 from grabtwin.io.datasheet import Datasheet, load_datasheet
 from grabtwin.model.parameters import tip_position_m
@@ -213,8 +219,8 @@ class DampingController:
             t_last, rate_last, last_operator, last_sent = self._last
             dt = time_s - t_last
             acceleration = (rate - rate_last) / dt if dt > 0.0 else math.nan
-        pressure = _pressure(sample, "p_slew_a") - _pressure(sample, "p_slew_b")
-        d = radius * owed.step(dt, slew=slew, rate=rate, acceleration=acceleration, pressure_pa=pressure,
+        d = radius * owed.step(dt, slew=slew, rate=rate, acceleration=acceleration,
+                               pressure_pa=slew_pressure_pa(sample),
                                radius_m=radius, operator=last_operator, sent=last_sent, w_t=w,
                                w_r=2.0 * math.pi * estimate.freq_radial)
         gamma = self._estimator.participation
@@ -227,11 +233,6 @@ class DampingController:
         self._last = (time_s, rate, operator, valve)
         return {"valve_slew": valve, "damping_valve": valve - operator, "controller_displacement_m": d,
                 **estimate.as_dict()}
-
-
-def _pressure(sample: Mapping[str, float], name: str) -> float:
-    value = sample.get(name)
-    return math.nan if value is None else float(value)
 
 
 # -- the damping file -----------------------------------------------------------

@@ -615,9 +615,9 @@ class SwingEstimator:
                 self._follow_cable(ft, luff, cable)
                 acceleration = (slew_rate - self._last_slew_rate) / dt
                 operating = math.isfinite(lever) and abs(lever) > self.settings.moving_valve
-                self._correct_through_load(ft, self._pressure_t(sample), slew_rate, acceleration, operating)
+                self._correct_through_load(ft, slew_pressure_pa(sample), slew_rate, acceleration, operating)
             else:
-                self._correct(ft, self._pressure_t(sample), time_s, dt, moving)
+                self._correct(ft, slew_pressure_pa(sample), time_s, dt, moving)
             self._correct(fr, self._pressure_r(sample), time_s, dt, moving)
             # The corrected plane states back into the inertial ones.
             self._z = p + ft.s[0] * et + fr.s[0] * er
@@ -649,11 +649,6 @@ class SwingEstimator:
         rate = (angle - previous) / dt
         self._last[name] = rate
         return rate
-
-    @staticmethod
-    def _pressure_t(sample) -> float:
-        a, b = _number(sample.get("p_slew_a")), _number(sample.get("p_slew_b"))
-        return a - b
 
     @staticmethod
     def _pressure_r(sample) -> float:
@@ -691,6 +686,11 @@ class SwingEstimator:
             f.learn(y, time_s)
         else:
             f.update(y, self.settings.pressure_noise_pa)
+
+
+def slew_pressure_pa(sample: Mapping[str, float]) -> float:
+    """The sample's Δp_slew = p_slew_a - p_slew_b [Pa]; NaN where either is missing."""
+    return _number(sample.get("p_slew_a")) - _number(sample.get("p_slew_b"))
 
 
 def _number(value) -> float:

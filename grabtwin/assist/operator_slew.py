@@ -129,6 +129,9 @@ class OperatorSlew:
             for run in self._runs:
                 run.swing_step(dt, radius_m, gamma, w_t, w_r)
         if math.isfinite(pressure_pa) and math.isfinite(acceleration):
+            # The swing here is the kinematic model's under the measured slew,
+            # not the soft sensor's estimate: what the model misses then stays
+            # in the rest, common to both runs, and out of their difference.
             measured = self._runs[0]
             self._rest = (pressure_pa - load.drive_pa(rate, acceleration)
                           - load.gain_pa_per_m * measured.swing_tangential(radius_m, gamma))
