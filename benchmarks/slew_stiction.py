@@ -78,7 +78,9 @@ def analyse(path: Path) -> dict[str, float]:
     acceleration = np.gradient(rate, t)
     drive = np.array([load.drive_pa(r, a) for r, a in zip(rate[moving], acceleration[moving])])
     sliding = least_squares(lambda p: p[0] * swing[moving] + p[1] - (dp[moving] - drive), [1.0, 0.0])
-    return {"moving_k": sliding.x[0], "moving_rms": rms(sliding), "moving_swing": float(np.std(swing[moving])),
+    fits = {"time": t[keep], "recorded": y, "dead zone": both.x[2] * dead_zone(s, both.x[0]) + both.x[1],
+            "scale": scale.x[0] * s + scale.x[1]}
+    return {"fits": fits, "moving_k": sliding.x[0], "moving_rms": rms(sliding), "moving_swing": float(np.std(swing[moving])),
             "cable": cable, "a": load.gain_pa_per_m, "friction": load.friction_nm / load.torque_per_pa,
             "signal": float(np.std(y)), "swing": float(np.std(s)),
             "k": scale.x[0], "k_rms": rms(scale), "F0": zone.x[0], "F0_rms": rms(zone),
@@ -88,18 +90,44 @@ def analyse(path: Path) -> dict[str, float]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("logs", nargs="*", type=Path, default=sorted(SAMPLES.glob("sample-*.csv")))
+    ap.add_argument("--plot", type=Path, default=None, help="write the first 20 s of each fit to this PNG")
     args = ap.parse_args()
+    results = [(path, analyse(path)) for path in args.logs]
     print("| log | cable [m] | a [bar/m] | slew friction [bar] | Δp std [bar] | a x std [bar] "
           "| scale k (RMS) | dead zone F at k = 1 (RMS) | dead zone F, k (RMS) | slewing: a x std, scale k (RMS) |")
     print("|---|---|---|---|---|---|---|---|---|---|")
-    for path in args.logs:
-        r = analyse(path)
-        bar = 1e-5
+    bar = 1e-5
+    for path, r in results:
         print(f"| {path.stem} | {r['cable']:g} | {r['a'] * bar:.1f} | {r['friction'] * bar:.1f} | "
               f"{r['signal'] * bar:.1f} | {r['swing'] * bar:.1f} | {r['k']:.2f} ({r['k_rms'] * bar:.2f}) | "
               f"{r['F0'] * bar:.1f} ({r['F0_rms'] * bar:.2f}) | {r['F'] * bar:.1f}, {r['kF']:.2f} "
               f"({r['F_rms'] * bar:.2f}) | {r['moving_swing'] * bar:.1f}, {r['moving_k']:.2f} "
               f"({r['moving_rms'] * bar:.2f}) |")
+
+
+    if args.plot is not None:
+        _plot(args.plot, results)
+
+
+def _plot(path: Path, results) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(len(results), 1, figsize=(10, 3 * len(results)), squeeze=False)
+    for ax, (log, r) in zip(axes[:, 0], results):
+        f = r["fits"]
+        first = f["time"] < f["time"][0] + 20.0
+        for name in ("recorded", "dead zone", "scale"):
+            ax.plot(f["time"][first], f[name][first] * 1e-5, label=name)
+        ax.set_title(log.stem, fontsize=9)
+        ax.set_ylabel("Δp_slew [bar]")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    axes[-1, 0].set_xlabel("time [s]")
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
 
 
 if __name__ == "__main__":
