@@ -19,7 +19,12 @@ pressure. Prints F against the datasheet's slew friction in bar at the
 motors, and each fit's RMS residual; and, for contrast, the scale while the
 carriage slews (over half its top rate) and the ring slides, Δp_slew less
 the carriage's own load (its inertia and friction, SlewLoad.drive_pa)
-against the same ``a x``.
+against the same ``a x``. Last, the ring's own torque while the carriage
+stands, Δp_slew less ``a x`` and the carriage's inertia at the slew angle's
+small motion (band-passed 0.03-1 Hz): its level where the motion is in the
+middle of its swing (the median of its magnitude there) and the motion's
+amplitude. A ring sliding back and forth at its friction draws a rectangle
+against the angle (``--plot``).
 
     python benchmarks/slew_stiction.py [LOG.csv ...]   # default: the bundled samples
 """
@@ -32,6 +37,7 @@ from pathlib import Path
 import numpy as np
 from scipy.ndimage import uniform_filter1d
 from scipy.optimize import least_squares
+from scipy.signal import butter, sosfiltfilt
 
 from grabtwin.assist.estimator import slew_load
 from grabtwin.io.datasheet import load_datasheet
@@ -78,9 +84,20 @@ def analyse(path: Path) -> dict[str, float]:
     acceleration = np.gradient(rate, t)
     drive = np.array([load.drive_pa(r, a) for r, a in zip(rate[moving], acceleration[moving])])
     sliding = least_squares(lambda p: p[0] * swing[moving] + p[1] - (dp[moving] - drive), [1.0, 0.0])
-    fits = {"time": t[keep], "recorded": y, "dead zone": both.x[2] * dead_zone(s, both.x[0]) + both.x[1],
+    # The ring's own torque while the carriage stands: Δp less the swing's
+    # and the carriage's inertia, against the slew angle's small motion (band-
+    # passed around the swing, 0.03-1 Hz). A ring that slides back and forth
+    # at its friction draws a rectangle: its level is the friction.
+    band = butter(2, [0.03, 1.0], btype="band", fs=1.0 / log.sample_period_s, output="sos")
+    turn = sosfiltfilt(band, log["slew_angle"][keep])
+    turn_acc = np.gradient(np.gradient(turn, t[keep]), t[keep])
+    ring = uniform_filter1d(dp[keep] - s - load.inertia_pa_per_rad_s2 * turn_acc, 25)
+    ring -= np.mean(ring)
+    middle = np.abs(turn) < 0.5 * np.max(np.abs(turn))
+    fits = {"turn": turn, "ring": ring, "time": t[keep], "recorded": y, "dead zone": both.x[2] * dead_zone(s, both.x[0]) + both.x[1],
             "scale": scale.x[0] * s + scale.x[1]}
-    return {"fits": fits, "moving_k": sliding.x[0], "moving_rms": rms(sliding), "moving_swing": float(np.std(swing[moving])),
+    return {"fits": fits, "turn_amplitude": float(np.max(np.abs(turn))),
+            "ring_level": float(np.median(np.abs(ring[middle]))), "moving_k": sliding.x[0], "moving_rms": rms(sliding), "moving_swing": float(np.std(swing[moving])),
             "cable": cable, "a": load.gain_pa_per_m, "friction": load.friction_nm / load.torque_per_pa,
             "signal": float(np.std(y)), "swing": float(np.std(s)),
             "k": scale.x[0], "k_rms": rms(scale), "F0": zone.x[0], "F0_rms": rms(zone),
@@ -94,15 +111,16 @@ def main() -> None:
     args = ap.parse_args()
     results = [(path, analyse(path)) for path in args.logs]
     print("| log | cable [m] | a [bar/m] | slew friction [bar] | Δp std [bar] | a x std [bar] "
-          "| scale k (RMS) | dead zone F at k = 1 (RMS) | dead zone F, k (RMS) | slewing: a x std, scale k (RMS) |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+          "| scale k (RMS) | dead zone F at k = 1 (RMS) | dead zone F, k (RMS) | slewing: a x std, scale k (RMS) "
+          "| turn ± [mrad] | ring ± [bar] |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     bar = 1e-5
     for path, r in results:
         print(f"| {path.stem} | {r['cable']:g} | {r['a'] * bar:.1f} | {r['friction'] * bar:.1f} | "
               f"{r['signal'] * bar:.1f} | {r['swing'] * bar:.1f} | {r['k']:.2f} ({r['k_rms'] * bar:.2f}) | "
               f"{r['F0'] * bar:.1f} ({r['F0_rms'] * bar:.2f}) | {r['F'] * bar:.1f}, {r['kF']:.2f} "
               f"({r['F_rms'] * bar:.2f}) | {r['moving_swing'] * bar:.1f}, {r['moving_k']:.2f} "
-              f"({r['moving_rms'] * bar:.2f}) |")
+              f"({r['moving_rms'] * bar:.2f}) | {r['turn_amplitude'] * 1e3:.2f} | {r['ring_level'] * bar:.1f} |")
 
 
     if args.plot is not None:
@@ -115,9 +133,14 @@ def _plot(path: Path, results) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(len(results), 1, figsize=(10, 3 * len(results)), squeeze=False)
-    for ax, (log, r) in zip(axes[:, 0], results):
+    fig, axes = plt.subplots(len(results), 2, figsize=(14, 3 * len(results)), squeeze=False,
+                             gridspec_kw={"width_ratios": [3, 1]})
+    for (ax, loop), (log, r) in zip(axes, results):
         f = r["fits"]
+        loop.plot(f["turn"] * 1e3, f["ring"] * 1e-5, lw=0.5)
+        loop.set_xlabel("slew angle, band-passed [mrad]", fontsize=8)
+        loop.set_ylabel("Δp − a x − J θ'' [bar]", fontsize=8)
+        loop.grid(alpha=0.3)
         first = f["time"] < f["time"][0] + 20.0
         for name in ("recorded", "dead zone", "scale"):
             ax.plot(f["time"][first], f[name][first] * 1e-5, label=name)

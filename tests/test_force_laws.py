@@ -183,6 +183,84 @@ def test_a_wrong_damping_law_fails_the_viscous_check(monkeypatch, mutant):
     assert abs(decay_error) > 0.9
 
 
+# --- a slew ring that sticks (Dahl) -------------------------------------------------
+
+
+def test_the_dahl_step_is_exact_however_the_motion_is_cut():
+    """Dahl's law integrated over a monotonic step in closed form: turning by
+    theta in one step or in a thousand gives the same torque, the loading
+    curve F_c (1 - exp(-sigma theta / F_c)); standing still keeps it."""
+    fc, sigma = 1e6, 1e10
+    whole = forces.dahl_friction_nm(0.0, 3e-4, fc, sigma)
+    cut = 0.0
+    for _ in range(1000):
+        cut = forces.dahl_friction_nm(cut, 3e-7, fc, sigma)
+    assert whole == pytest.approx(fc * (1.0 - math.exp(-3.0)), rel=1e-15)
+    assert cut == pytest.approx(whole, rel=1e-12)
+    assert forces.dahl_friction_nm(whole, 0.0, fc, sigma) == whole
+    # Reversed, it unloads along the stiffer branch and reverses through zero.
+    back = forces.dahl_friction_nm(whole, -1e-5, fc, sigma)
+    assert back == pytest.approx(-fc + (whole + fc) * math.exp(-0.1), rel=1e-15)
+
+
+def test_the_dahl_loop_dissipates_its_closed_form():
+    """A carriage turned back and forth by +-A on the ring, in small steps,
+    settles on the symmetric loop between +-F_c tanh(sigma A / F_c), whose
+    area per cycle is 4 A F_c - 2 (F_c^2 / sigma)(1 + tanh(sigma A / F_c))
+    (1 - exp(-2 sigma A / F_c)); for A >> F_c / sigma a rectangle of
+    4 A F_c, as the recorded Δp_slew draws (benchmarks/slew_stiction.py)."""
+    fc, sigma, amplitude = 1e6, 1e10, 5e-4
+    angle = amplitude * np.cos(np.linspace(0.0, 6.0 * 2.0 * math.pi, 60001))
+    friction = np.empty_like(angle)
+    f = 0.0
+    for k in range(1, len(angle)):
+        f = forces.dahl_friction_nm(f, angle[k] - angle[k - 1], fc, sigma)
+        friction[k] = f
+    last = slice(50000, 60001)  # the sixth cycle
+    f_last = friction[last]
+    area = float(np.sum(0.5 * (f_last[1:] + f_last[:-1]) * np.diff(angle[last])))  # the work against the ring
+    r = math.tanh(sigma * amplitude / fc)
+    closed = 4.0 * amplitude * fc - 2.0 * fc**2 / sigma * (1.0 + r) * (1.0 - math.exp(-2.0 * sigma * amplitude / fc))
+    # Measured: 0.0 relative (the trapezoid sum over 1e4 steps a cycle).
+    assert area == pytest.approx(closed, rel=1e-5)
+    assert np.max(np.abs(friction[last])) == pytest.approx(fc * r, rel=1e-9)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_a_sticking_ring_holds_a_torque_below_its_breakaway(backend):
+    """Half the breakaway torque on the carriage, no drive: ramped up
+    smoothly over 32 of the ring's periods, then held 10 s. On the sticking
+    ring the carriage turns by the loading curve's -(F_c / sigma) ln(1/2)
+    and all but stays; the regularised Coulomb ring creeps at the rate where
+    F_c tanh(w / eps) = T, eps atanh(1/2) = 0.55 mrad/s, which is how the
+    twin's carriage gave to the swing's torque where the real one holds
+    (benchmarks/slew_stiction.py)."""
+    from grabtwin.validation.cases import _ring_run, point_like, sample_datasheet, sticking_ring
+
+    machine = point_like(sample_datasheet())
+    ds = sticking_ring(machine)
+    fc, sigma = ds.upper_carriage.slew_friction_nm, ds.upper_carriage.slew_friction_stiffness_nm_rad
+    ramp = 32.0 / 1.589  # s: 32 periods of the ring's 1.589 Hz (the validation case slew_ring)
+
+    def torque(t: float) -> float:
+        return 0.5 * fc * (0.5 - 0.5 * math.cos(math.pi * min(t, ramp) / ramp))
+
+    t, sticking = _ring_run(ds, backend, ramp + 10.0, torque=torque)
+    _, sliding = _ring_run(sticking_ring(machine, sticking=False), backend, ramp + 10.0, torque=torque)
+    held = t >= ramp
+    curve = -(fc / sigma) * math.log(0.5)
+    # Measured: +2.5e-4 off the curve at the ramp's end (its lag); then the
+    # ramp's residual ringing ratchets the ring on, +4.9e-3 of the curve in
+    # 10 s (Dahl's law drifts under vibration: Olsson et al. 1998, sec. 3.3),
+    # 3.3e-8 rad/s, 6.0e-5 of the sliding ring's creep (which is eps atanh(1/2)
+    # to 2.4e-7).
+    assert abs(sticking[held][0] / curve - 1.0) < 5e-4
+    creep = np.polyfit(t[held], sliding[held], 1)[0]
+    assert creep == pytest.approx(EPS * math.atanh(0.5), rel=1e-5)
+    drift = np.polyfit(t[held], sticking[held], 1)[0]
+    assert 0.0 <= drift < 2e-4 * creep
+
+
 # --- bending damping --------------------------------------------------------------
 
 

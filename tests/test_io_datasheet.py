@@ -20,6 +20,7 @@ from grabtwin.io.datasheet import (
     save_datasheet,
     with_values,
 )
+from grabtwin.model.parameters import mechanical_model
 
 SAMPLES = sorted((Path(__file__).resolve().parents[1] / "grabtwin" / "data" / "sample").glob("*.toml"))
 SAMPLE = SAMPLES[0]
@@ -78,7 +79,7 @@ def test_every_bundled_sample_loads_with_its_values(path):
 
 # Keys grabtwin adds to the shared contract (docs/spec/datasheet.md says so),
 # optional, their absence meaning something: the shared sample has none.
-GRABTWIN_KEYS = {("boom", "lateral_stiffness_n_m")}
+GRABTWIN_KEYS = {("boom", "lateral_stiffness_n_m"), ("upper_carriage", "slew_friction_stiffness_nm_rad")}
 
 
 def test_dataclass_fields_are_the_toml_keys_verbatim():
@@ -107,6 +108,25 @@ def test_a_lateral_boom_stiffness_loads_saves_and_stays_out_when_absent(tmp_path
     assert with_values(rigid, {"boom.lateral_stiffness_n_m": 4e5}).boom.lateral_stiffness_n_m == 4e5
     with pytest.raises(DatasheetError, match=r"\[boom\] lateral_stiffness_n_m: must be at least 1000 N/m"):
         load_datasheet(write(tmp_path, with_key("boom", "lateral_stiffness_n_m", 3.2)))
+
+
+def test_a_sticking_slew_ring_loads_saves_and_needs_its_friction(tmp_path):
+    ds = load_datasheet(write(tmp_path, with_key("upper_carriage", "slew_friction_stiffness_nm_rad", 1e8)))
+    assert ds.upper_carriage.slew_friction_stiffness_nm_rad == 1e8
+    save_datasheet(ds, tmp_path / "again.toml")
+    assert load_datasheet(tmp_path / "again.toml") == dataclasses.replace(ds, source=str(tmp_path / "again.toml"))
+    sliding = load_datasheet(SAMPLE)
+    save_datasheet(sliding, tmp_path / "sliding.toml")
+    assert "slew_friction_stiffness_nm_rad" not in (tmp_path / "sliding.toml").read_text()
+    assert "upper_carriage.slew_friction_stiffness_nm_rad" not in flat_values(sliding)
+    assert mechanical_model(ds, 10.0).slew_friction_stiffness_nm_rad == 1e8
+    assert mechanical_model(sliding, 10.0).slew_friction_stiffness_nm_rad is None
+    with pytest.raises(DatasheetError, match=r"\[upper_carriage\] slew_friction_stiffness_nm_rad: must be at least"):
+        load_datasheet(write(tmp_path, with_key("upper_carriage", "slew_friction_stiffness_nm_rad", 3.0)))
+    frictionless = with_key("upper_carriage", "slew_friction_stiffness_nm_rad", 1e8)
+    frictionless["upper_carriage"]["slew_friction_nm"] = 0.0
+    with pytest.raises(DatasheetError, match=r"slew_friction_stiffness_nm_rad: needs slew_friction_nm > 0"):
+        load_datasheet(write(tmp_path, frictionless))
 
 
 def test_optional_keys_get_the_spec_defaults(tmp_path):

@@ -76,11 +76,13 @@ def ds():
 @pytest.mark.parametrize("backend", ["pybullet", "mujoco"])
 @pytest.mark.parametrize("segments", [1, 3])
 @pytest.mark.parametrize("hoist", [False, True], ids=["hold-length", "hoisting"])
-@pytest.mark.parametrize("boom", ["rigid", "compliant"])
+@pytest.mark.parametrize("boom", ["rigid", "compliant", "sticking ring"])
 def test_compiled_loop_is_bit_identical_to_the_python_loop(ds, backend, segments, hoist, boom):
     assert kernel.compiled_library() is not None  # gcc is here: the loop must build
     if boom == "compliant":
         ds = with_values(ds, {"boom.lateral_stiffness_n_m": 3.2e5})
+    if boom == "sticking ring":  # the rigid boom on a slew ring that sticks (forces.dahl_friction_nm)
+        ds = with_values(ds, {"upper_carriage.slew_friction_stiffness_nm_rad": 1e8})
     n = 1500
     refs, counts = _refs(n, hoist), _counts(n)
     py, c = _setup(ds, backend, segments), _setup(ds, backend, segments)
@@ -102,6 +104,9 @@ def test_compiled_loop_is_bit_identical_to_the_python_loop(ds, backend, segments
     assert (py[1].integral, py[2].integral) == (c[1].integral, c[2].integral)
     assert (py[0].stretch_rest_m, py[0].stiffness_n_m, py[0].paid_out_m) == \
         (c[0].stretch_rest_m, c[0].stiffness_n_m, c[0].paid_out_m)
+    assert (py[0].ring_friction_nm, py[0].ring_angle_rad) == (c[0].ring_friction_nm, c[0].ring_angle_rad)
+    if boom == "sticking ring":  # the ring slid: its torque is at the breakaway's
+        assert abs(py[0].ring_friction_nm) == pytest.approx(ds.upper_carriage.slew_friction_nm, rel=1e-6)
     np.testing.assert_array_equal(py[0].grab_com(), c[0].grab_com())
     if hoist:
         assert c[0].paid_out_m < 15.0 - 1.1

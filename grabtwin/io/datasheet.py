@@ -9,7 +9,9 @@ file are reported together, one per line):
   defaults (gravity_m_s2 9.81, slew_friction_nm 0, slew_damping_nm_s 0,
   com_from_pivot_m length_m / 2, mech_efficiency 1, leakage_m3_s_pa 0,
   tank_pressure_pa 0, valve_time_constant_s 0.05, inertia_scale 1), except
-  lateral_stiffness_n_m, whose absence means a rigid boom (None);
+  lateral_stiffness_n_m, whose absence means a rigid boom (None), and
+  slew_friction_stiffness_nm_rad, whose absence means a ring that slides at
+  any rate (None);
 - numbers are TOML integers or floats (a bool or a string is not a number),
   the integer keys (ropes, motors, cylinders) must be TOML integers >= 1;
 - every number is finite and positive, except: slew_friction_nm,
@@ -28,6 +30,8 @@ Cross-field checks, added because the models are meaningless without them
 (checked once every key is valid on its own):
 
 - luff_min_deg < luff_max_deg < 90 (the boom is elevated, never past vertical);
+- slew_friction_stiffness_nm_rad only with slew_friction_nm > 0 (a ring
+  without friction has nothing to stick with);
 - com_from_pivot_m <= length_m and boom_attach_m <= length_m (both lie on the
   boom);
 - length_min_m < length_max_m;
@@ -75,6 +79,10 @@ class UpperCarriage:
     slew_inertia_kg_m2: float
     slew_friction_nm: float
     slew_damping_nm_s: float
+    # The slew ring's pre-sliding stiffness (Dahl): the torque per radian
+    # it resists with before it slides; None: it slides at any rate (the key
+    # left out).
+    slew_friction_stiffness_nm_rad: float | None = None
 
 
 @dataclass(frozen=True)
@@ -196,6 +204,7 @@ _SCHEMA: dict[str, tuple[type, dict[str, _Key]]] = {
         "slew_inertia_kg_m2": _pos(),
         "slew_friction_nm": _Key("float", "nonneg", 0.0),
         "slew_damping_nm_s": _Key("float", "nonneg", 0.0),
+        "slew_friction_stiffness_nm_rad": _pos(_absent),
     }),
     "boom": (Boom, {
         "length_m": _pos(),
@@ -282,6 +291,9 @@ PLAUSIBLE_BOUNDS: Mapping[str, Mapping[str, tuple[float, float, str]]] = Mapping
         "slew_friction_nm": (0.0, 1e7, "N.m"),
         # 1e6 N.m (a strong slew drive's torque) at a crawl of 0.01 rad/s.
         "slew_damping_nm_s": (0.0, 1e8, "N.m.s"),
+        # A ring that yields 1 rad before it slides under 1e4 N.m, up to one
+        # that yields 1e-6 rad under 1e5 N.m.
+        "slew_friction_stiffness_nm_rad": (1e4, 1e11, "N.m/rad"),
     }),
     "boom": MappingProxyType({
         "length_m": (2.0, 100.0, "m"),               # DWHG booms are 10 ... 40 m
@@ -431,6 +443,10 @@ def _cross_checks(source: str, v: dict[str, dict[str, Any]]) -> list[str]:
             problems.append(_problem(source, section, key, text, v[section][key]))
 
     boom, cable, grab, luff = v["boom"], v["cable"], v["grab"], v["luff_drive"]
+    carriage = v["upper_carriage"]
+    if carriage.get("slew_friction_stiffness_nm_rad") is not None:
+        need(carriage["slew_friction_nm"] > 0.0, "upper_carriage", "slew_friction_stiffness_nm_rad",
+             "needs slew_friction_nm > 0 (a ring without friction has nothing to stick with)")
     need(boom["luff_max_deg"] < 90.0, "boom", "luff_max_deg", "must be less than 90")
     need(boom["luff_min_deg"] < boom["luff_max_deg"], "boom", "luff_min_deg",
          f"must be less than luff_max_deg = {boom['luff_max_deg']!r}")

@@ -120,6 +120,10 @@ class MechanicalModel:
     # a rigid boom, no such joint.
     boom_lateral_stiffness_nm_rad: float | None = None
     boom_lateral_damping_nm_s: float = 0.0
+    # The slew ring's pre-sliding stiffness (Dahl, grabtwin.twin.forces.
+    # dahl_friction_nm); None: the ring slides at any rate (regularised
+    # Coulomb, slew_resistance_nm).
+    slew_friction_stiffness_nm_rad: float | None = None
 
     @property
     def boom_lateral_inertia_kg_m2(self) -> float:
@@ -252,6 +256,7 @@ def mechanical_model(
         slew_damping_nm_s=uc.slew_damping_nm_s,
         boom_lateral_stiffness_nm_rad=lateral,
         boom_lateral_damping_nm_s=lateral_damping,
+        slew_friction_stiffness_nm_rad=uc.slew_friction_stiffness_nm_rad,
     )
 
 

@@ -18,6 +18,28 @@ import numpy as np
 FRICTION_SMOOTHING_RAD_S = 1e-3
 
 
+def dahl_friction_nm(friction_nm: float, step_rad: float, breakaway_nm: float, stiffness_nm_rad: float) -> float:
+    """The slew ring's friction torque after the carriage has turned by
+    ``step_rad`` from where the ring held ``friction_nm`` (the torque it
+    resists the carriage with, of the sign of the motion that built it).
+    Dahl's law dF/dtheta = sigma (1 - F / F_c sign(theta')), integrated
+    exactly over a monotonic step:
+
+        F = F_c s + (F - F_c s) exp(-sigma |step| / F_c),   s = sign(step).
+
+    A ring that stands keeps its torque; turned a little it resists as a
+    spring of stiffness sigma; turned far (|step| >> F_c / sigma) it slides
+    at F_c. Unlike the regularised Coulomb law it needs no rate and holds a
+    torque below F_c at rest, at any time step (Dahl, "A solid friction
+    model", Aerospace Corp. TOR-0158, 1968; Olsson et al., "Friction models
+    and friction compensation", Eur. J. Control 4, 1998, sec. 3.3)."""
+    if step_rad == 0.0:
+        return friction_nm
+    s = 1.0 if step_rad > 0.0 else -1.0
+    return breakaway_nm * s + (friction_nm - breakaway_nm * s) * math.exp(
+        -stiffness_nm_rad * abs(step_rad) / breakaway_nm)
+
+
 def rope_axial_force_n(stretch_m: float, rest_m: float, stiffness_n_m: float) -> float:
     """Elastic force of the ropes on the stretch joint (tension pulls it shut).
     ``rest_m`` is where the joint sits with the ropes unloaded: non-zero when

@@ -16,12 +16,13 @@
 #include <stddef.h>
 #include <stdint.h>
 
-/* double parameters and state (in/out), shared by both engines */
+/* double parameters and state (in/out), shared by both engines; D_SIGMA 0:
+ * the regularised Coulomb ring */
 enum {
     D_FRICTION, D_DAMPING, D_SMOOTHING, D_L0, D_K0, D_REST, D_STIFFNESS, D_CABLE,
     D_KP_S, D_KI_S, D_KD_S, D_DT_S, D_INT_S, D_G_S,
     D_KP_L, D_KI_L, D_KD_L, D_DT_L, D_INT_L, D_G_L,
-    D_K_LAT, D_C_LAT,
+    D_K_LAT, D_C_LAT, D_SIGMA, D_RING, D_RING_Q,
     D_COUNT
 };
 
@@ -32,7 +33,7 @@ enum {
 typedef struct {
     double friction, damping, smoothing, l0, k0, rest, stiffness, cable;
     double kp_s, ki_s, kd_s, dt_s, int_s, g_s, kp_l, ki_l, kd_l, dt_l, int_l, g_l;
-    double k_lat, c_lat;
+    double k_lat, c_lat, sigma, ring, ring_q;
 } params;
 
 static void load(params *p, const double *d)
@@ -44,12 +45,14 @@ static void load(params *p, const double *d)
     p->kp_l = d[D_KP_L]; p->ki_l = d[D_KI_L]; p->kd_l = d[D_KD_L]; p->dt_l = d[D_DT_L]; p->int_l = d[D_INT_L];
     p->g_l = d[D_G_L];
     p->k_lat = d[D_K_LAT]; p->c_lat = d[D_C_LAT];
+    p->sigma = d[D_SIGMA]; p->ring = d[D_RING]; p->ring_q = d[D_RING_Q];
 }
 
 static void store(const params *p, double *d)
 {
     d[D_REST] = p->rest; d[D_STIFFNESS] = p->stiffness; d[D_CABLE] = p->cable;
     d[D_INT_S] = p->int_s; d[D_INT_L] = p->int_l;
+    d[D_RING] = p->ring; d[D_RING_Q] = p->ring_q;
 }
 
 /* controller.Pid.__call__ */
@@ -72,14 +75,31 @@ static void paid_out(params *p, double length)
     }
 }
 
-/* Twin.step's scalar efforts (forces.slew_resistance_nm, forces.rope_axial_force_n,
+/* forces.dahl_friction_nm */
+static double dahl(double friction, double step, double breakaway, double stiffness)
+{
+    if (step == 0.0)
+        return friction;
+    double s = step > 0.0 ? 1.0 : -1.0;
+    return breakaway * s + (friction - breakaway * s) * exp(-stiffness * fabs(step) / breakaway);
+}
+
+/* Twin.step's scalar efforts (forces.slew_resistance_nm, or the sticking ring
+ * of forces.dahl_friction_nm where sigma > 0, forces.rope_axial_force_n,
  * forces.boom_lateral_torque_nm where i_b >= 0) */
-static void efforts(const params *p, double *e, int n, int i_s, int i_l, int i_x, int i_b,
+static void efforts(params *p, double *e, int n, int i_s, int i_l, int i_x, int i_b,
                     double tau_s, double tau_l, const double *q, const double *qd)
 {
     for (int j = 0; j < n; j++)
         e[j] = 0.0;
-    e[i_s] = tau_s + (-p->friction * tanh(qd[i_s] / p->smoothing) - p->damping * qd[i_s]);
+    if (p->sigma > 0.0) {
+        if (!isnan(p->ring_q))
+            p->ring = dahl(p->ring, q[i_s] - p->ring_q, p->friction, p->sigma);
+        p->ring_q = q[i_s];
+        e[i_s] = tau_s + (-p->ring - p->damping * qd[i_s]);
+    } else {
+        e[i_s] = tau_s + (-p->friction * tanh(qd[i_s] / p->smoothing) - p->damping * qd[i_s]);
+    }
     e[i_l] = tau_l;
     e[i_x] = -p->stiffness * (q[i_x] - p->rest);
     if (i_b >= 0)

@@ -51,7 +51,7 @@ OUT_WIDTH = 10
 # Order of the double parameters in kernel.c (enum D_*).
 (_D_FRICTION, _D_DAMPING, _D_SMOOTHING, _D_L0, _D_K0, _D_REST, _D_STIFFNESS, _D_CABLE,
  _D_KP_S, _D_KI_S, _D_KD_S, _D_DT_S, _D_INT_S, _D_G_S, _D_KP_L, _D_KI_L, _D_KD_L, _D_DT_L, _D_INT_L, _D_G_L,
- _D_K_LAT, _D_C_LAT, _D_COUNT) = range(23)
+ _D_K_LAT, _D_C_LAT, _D_SIGMA, _D_RING, _D_RING_Q, _D_COUNT) = range(26)
 
 _BULLET_FUNCTIONS = (
     "b3InitStepSimulationCommand", "b3SubmitClientCommandAndWaitStatus", "b3JointControlCommandInit2",
@@ -213,6 +213,8 @@ class IdealLoop:
         self._d[_D_L0], self._d[_D_K0] = m.cable_length_m, m.axial_stiffness_n_m
         if twin.i_lateral >= 0:
             self._d[_D_K_LAT], self._d[_D_C_LAT] = m.boom_lateral_stiffness_nm_rad, m.boom_lateral_damping_nm_s
+        if m.slew_friction_stiffness_nm_rad is not None:
+            self._d[_D_SIGMA] = m.slew_friction_stiffness_nm_rad
         self._coef = np.ascontiguousarray(twin._bend_coef, dtype=float).reshape(-1).copy()
         if len(self._coef) == 0:
             self._coef = np.zeros(1)
@@ -271,7 +273,7 @@ class IdealLoop:
         tau_l, grab_x, grab_y, grab_z] (grab: centre of mass of the grab link
         at that state); a changed paid-out length applied
         (``Twin.set_paid_out_length``); ``Twin.step``. The Pid objects'
-        integrals and the twin's rope state are written back, so that the
+        integrals and the twin's rope and slew ring state are written back, so that the
         caller may switch to the Python loop at any call boundary."""
         refs = np.ascontiguousarray(refs, dtype=np.float64)
         n = len(refs)
@@ -290,7 +292,9 @@ class IdealLoop:
         for base, pid in ((_D_KP_S, self.slew_pid), (_D_KP_L, self.luff_pid)):
             d[base:base + 6] = (pid.kp, pid.ki, pid.kd, pid.dt, pid.integral, pid.gravity)
         d[_D_REST], d[_D_STIFFNESS], d[_D_CABLE] = twin.stretch_rest_m, twin.stiffness_n_m, twin.paid_out_m
+        d[_D_RING], d[_D_RING_Q] = twin.ring_friction_nm, twin.ring_angle_rad
         done = self._run(refs, counts, out, n)
+        twin.ring_friction_nm, twin.ring_angle_rad = float(d[_D_RING]), float(d[_D_RING_Q])
         self.slew_pid.integral, self.luff_pid.integral = float(d[_D_INT_S]), float(d[_D_INT_L])
         twin.stretch_rest_m, twin.stiffness_n_m = float(d[_D_REST]), float(d[_D_STIFFNESS])
         twin.paid_out_m = float(d[_D_CABLE])

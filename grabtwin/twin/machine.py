@@ -66,7 +66,11 @@ def max_stable_timestep_s(model: MechanicalModel) -> float:
     tension = model.grab.mass_kg * model.gravity_m_s2
     omega_rock = math.sqrt(12.0 * tension / (model.segment.mass_kg * model.segment_length_m))
     omega_axial = math.sqrt(model.axial_stiffness_n_m / model.grab.mass_kg)
-    return 1.0 / max(omega_rock, omega_axial)
+    # The carriage alone on a sticking slew ring's pre-sliding spring (the
+    # boom and the load only add inertia).
+    sigma = model.slew_friction_stiffness_nm_rad
+    omega_ring = 0.0 if sigma is None else math.sqrt(sigma / model.upper_carriage.inertia.izz)
+    return 1.0 / max(omega_rock, omega_axial, omega_ring)
 
 
 class Twin:
@@ -116,6 +120,10 @@ class Twin:
         self.stretch_rest_m = 0.0
         self.stiffness_n_m = self.model.axial_stiffness_n_m
         self.paid_out_m = self.model.cable_length_m  # the length last applied
+        # A sticking slew ring's state (forces.dahl_friction_nm): its torque
+        # and the slew angle it was reached at (NaN: not stepped yet).
+        self.ring_friction_nm = 0.0
+        self.ring_angle_rad = math.nan
 
     # -- placing the machine -------------------------------------------------
     def place(self, slew_rad: float, luff_rad: float, *, slew_rate=0.0, luff_rate=0.0,
@@ -133,6 +141,7 @@ class Twin:
             {SLEW: slew_rate, LUFF: luff_rate},
             {"rope_0": _quat_mul(hang, deflect)},
         )
+        self.ring_friction_nm, self.ring_angle_rad = 0.0, slew_rad  # the ring unloaded where it is placed
 
     def set_paid_out_length(self, cable_length_m: float) -> None:
         """The winch has the rope at this unstretched free length: the rest
@@ -150,9 +159,18 @@ class Twin:
         """One timestep with the drives' efforts; passive forces added here."""
         m = self.model
         e = self._efforts
-        e[self.i_slew] = slew_effort + forces.slew_resistance_nm(
-            state.qd[self.i_slew], m.slew_friction_nm, m.slew_damping_nm_s
-        )
+        if m.slew_friction_stiffness_nm_rad is None:
+            e[self.i_slew] = slew_effort + forces.slew_resistance_nm(
+                state.qd[self.i_slew], m.slew_friction_nm, m.slew_damping_nm_s
+            )
+        else:
+            q = state.q[self.i_slew]
+            if not math.isnan(self.ring_angle_rad):
+                self.ring_friction_nm = forces.dahl_friction_nm(
+                    self.ring_friction_nm, q - self.ring_angle_rad, m.slew_friction_nm,
+                    m.slew_friction_stiffness_nm_rad)
+            self.ring_angle_rad = q
+            e[self.i_slew] = slew_effort + (-self.ring_friction_nm - m.slew_damping_nm_s * state.qd[self.i_slew])
         e[self.i_luff] = luff_effort
         e[self.i_stretch] = forces.rope_axial_force_n(
             state.q[self.i_stretch], self.stretch_rest_m, self.stiffness_n_m

@@ -14,8 +14,9 @@ grabtwin.twin.controller with the gains grabtwin.twin.drives.tracking_gains_for
 gives it (fixed when the drives open: :func:`ideal_drives`), plus the
 twin's passive laws (grabtwin.twin.forces): the slew ring's Coulomb
 friction, linearised at zero rate as the viscous damper
-F / FRICTION_SMOOTHING_RAD_S of its tanh, and its viscous damping; the ropes'
-axial spring; the bending damping between rope segments.
+F / FRICTION_SMOOTHING_RAD_S of its tanh (a sticking ring: as its
+pre-sliding spring), and its viscous damping; the ropes' axial spring; the
+bending damping between rope segments.
 
 Closed loop, because the drives are compliant at the swing frequencies: the
 boom tip yields to the grab's pull. Against a locked carriage and boom the
@@ -245,9 +246,15 @@ def plane_system(model: MechanicalModel, plane: str, luff_rad: float, cable_leng
         # moment included, which the gain-scaling inertia leaves out).
         mass[0, 0] += (model.upper_carriage.inertia.izz + b.inertia.izz * c * c + b.inertia.ixx * s * s
                        + b.mass_kg * r_com**2)
-        # tanh(w / w_s) ~ w / w_s: the carriage's rate during a swing of a
-        # few centimetres is ~1e-4 rad/s, inside the regularisation band.
-        damp[0, 0] = model.slew_damping_nm_s + model.slew_friction_nm / FRICTION_SMOOTHING_RAD_S
+        if model.slew_friction_stiffness_nm_rad is None:
+            # tanh(w / w_s) ~ w / w_s: the carriage's rate during a swing of a
+            # few centimetres is ~1e-4 rad/s, inside the regularisation band.
+            damp[0, 0] = model.slew_damping_nm_s + model.slew_friction_nm / FRICTION_SMOOTHING_RAD_S
+        else:
+            # A sticking ring, turned a little from rest: its pre-sliding
+            # spring (forces.dahl_friction_nm).
+            damp[0, 0] = model.slew_damping_nm_s
+            stiff[0, 0] += model.slew_friction_stiffness_nm_rad
         if lateral:
             # The boom turning about its own z axis (across the luff plane)
             # while the carriage slews: its CoM moves sideways by r_com dpsi

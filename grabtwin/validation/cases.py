@@ -782,6 +782,104 @@ def _boom_lateral(ctx: CaseContext) -> list[Row]:
                                 extra={**terms, "timestep_s": dt}))
     return rows
 
+# --- 9. a slew ring that sticks ------------------------------------------------------
+
+
+RING_CABLE_M = 5.0
+RING_BREAKAWAY_NM = 1e6
+RING_STIFFNESS_NM_RAD = 1e10  # F_c / sigma = 1e-4 rad of pre-sliding
+RING_CARRIAGE_KG_M2 = 1e8  # the datasheet's largest: the ring's mode at 1.6 Hz, above the grab's swing
+RING_GRAB_KG = 1000.0  # the lightest grab: its (m_grab + m_rope) R^2 is 8e-4 of the carriage's
+RING_AMPLITUDE = 1e-4  # of F_c / sigma: the swing that keeps the ring at its tangent spring
+RING_PERIODS = 12.0
+RING_TORQUE = 0.5  # of F_c, the static load
+# The load's cosine ramp, in ring periods: slow enough that the carriage
+# follows the loading curve (the ring's deflection at the ramp's end lags
+# the static one by +2.5e-4 at 32 periods, +1.1e-4 at 64, +2.8e-5 at 128).
+RING_RAMP_PERIODS = 64.0
+# Measured errors (both engines alike): frequency +1.6e-6 (the hanging load's
+# and the amplitude's shifts are below 1e-5); deflection +1.1e-4, the ramp's
+# lag above. Tolerances: 6x and 4.5x.
+RING_FREQUENCY_TOLERANCE = 1e-5
+RING_DEFLECTION_TOLERANCE = 5e-4
+
+
+def sticking_ring(ds: Datasheet, *, sticking: bool = True) -> Datasheet:
+    """The sample machine on a slew ring that sticks, the carriage at the
+    datasheet's largest inertia and the lightest grab (ropes and their axial
+    stiffness scaled with it): the carriage and boom move as one inertia on
+    the ring, the hanging load a 8e-4 correction, lossless but for the ring.
+    ``sticking`` False: the same ring with the datasheet's own law (no
+    pre-sliding stiffness given: it slides at any rate)."""
+    s = RING_GRAB_KG / ds.grab.mass_kg
+    values = {
+        "grab.mass_kg": RING_GRAB_KG,
+        "cable.linear_density_kg_m": s * ds.cable.linear_density_kg_m,
+        "cable.axial_stiffness_n": s * ds.cable.axial_stiffness_n,
+        "upper_carriage.slew_inertia_kg_m2": RING_CARRIAGE_KG_M2,
+        "upper_carriage.slew_friction_nm": RING_BREAKAWAY_NM,
+        "upper_carriage.slew_damping_nm_s": 0.0,
+    }
+    if sticking:
+        values["upper_carriage.slew_friction_stiffness_nm_rad"] = RING_STIFFNESS_NM_RAD
+    return with_values(ds, values)
+
+
+def _ring_run(ds: Datasheet, backend: str, duration_s: float, *, slew_rate: float = 0.0,
+              torque: Callable[[float], float] = lambda t: 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """The carriage on the ring with no drive but ``torque(t)``, the boom
+    held at HOLD_HZ: (t, slew angle) at every step."""
+    from grabtwin.twin.machine import Twin
+    from grabtwin.validation.rig import PdHold
+
+    dt = timestep_s(mechanical_model(ds, RING_CABLE_M, UNDAMPED))
+    with Twin(ds, RING_CABLE_M, backend=backend, timestep_s=dt, options=UNDAMPED) as twin:
+        m = twin.model
+        hold = PdHold(luff_inertia_about_pivot_kg_m2(m), HOLD_HZ, feedforward=static_luff_torque_nm(m, LUFF_RAD))
+        twin.place(0.0, LUFF_RAD, slew_rate=slew_rate)
+        n = round(duration_s / twin.timestep_s)
+        t = twin.timestep_s * np.arange(n)
+        angle = np.empty(n)
+        for k in range(n):
+            state = twin.read()
+            angle[k] = state.q[twin.i_slew]
+            twin.step(state, torque(float(t[k])),
+                      hold(float(t[k]), state.q[twin.i_luff], state.qd[twin.i_luff], LUFF_RAD, 0.0))
+        twin.backend.check()
+        return t, angle
+
+
+def _slew_ring(ctx: CaseContext) -> list[Row]:
+    ds = sticking_ring(point_like(ctx.datasheet))
+    model = mechanical_model(ds, RING_CABLE_M, UNDAMPED)
+    # Above the grab's swing the hanging load stays behind: the ring moves
+    # the carriage and boom alone.
+    inertia = slew_inertia_about_axis_kg_m2(model, LUFF_RAD)
+    f_ref = ref.dahl_presliding_hz(RING_STIFFNESS_NM_RAD, inertia)
+    presliding = RING_BREAKAWAY_NM / RING_STIFFNESS_NM_RAD
+    rate0 = RING_AMPLITUDE * presliding * 2.0 * math.pi * f_ref
+    load = RING_TORQUE * RING_BREAKAWAY_NM
+    deflection_ref = ref.dahl_deflection_rad(load, RING_BREAKAWAY_NM, RING_STIFFNESS_NM_RAD)
+    ramp = RING_RAMP_PERIODS / f_ref
+
+    def rising(t: float) -> float:
+        return load * (0.5 - 0.5 * math.cos(math.pi * min(t, ramp) / ramp))
+
+    frequency, deflection = {}, {}
+    for backend in ctx.backends:
+        t, angle = _ring_run(ds, backend, RING_PERIODS / f_ref, slew_rate=rate0)
+        frequency[backend] = _nearest(fit_damped_modes(t, angle, [f_ref]), f_ref).frequency_hz
+        t, angle = _ring_run(ds, backend, ramp, torque=rising)
+        deflection[backend] = float(angle[-1])  # at the ramp's end, the load reached
+    label = f"F_c = {RING_BREAKAWAY_NM:g} N.m, sigma = {RING_STIFFNESS_NM_RAD:g} N.m/rad"
+    return [
+        Row("slew_ring", label, "pre-sliding frequency", "Hz", f_ref, frequency, RING_FREQUENCY_TOLERANCE,
+            extra={"amplitude_rad": RING_AMPLITUDE * presliding, "inertia_kg_m2": inertia}),
+        Row("slew_ring", label, f"deflection under {RING_TORQUE:g} F_c", "rad", deflection_ref, deflection,
+            RING_DEFLECTION_TOLERANCE, extra={"presliding_rad": presliding, "ramp_s": ramp}),
+    ]
+
+
 # --- the registry -------------------------------------------------------------------
 
 
@@ -847,6 +945,13 @@ CASES: tuple[Case, ...] = (
          "budget as the simple pendulum's (-2e-5 .. -4e-6, plus <= 1.5e-5 of mode-amplitude coupling not "
          "modelled); measured <= 3.5e-5; tolerance 3x.",
          _slewing_swing),
+    Case("slew_ring", "A slew ring that sticks (Dahl friction), the carriage on it alone",
+         "pre-sliding: f = sqrt(sigma / J) / 2 pi; loaded from rest to T: theta = -(F_c / sigma) ln(1 - T / F_c)",
+         "Dahl, A solid friction model (1968); Olsson et al., Friction models and friction compensation (1998)",
+         RING_DEFLECTION_TOLERANCE,
+         "frequency: measured +1.6e-6 on both engines, tolerance 1e-5 (6x); deflection: measured +1.1e-4, "
+         "the 64-period load ramp's dynamic lag (+2.5e-4 at 32 periods, +2.8e-5 at 128), tolerance 5e-4 (4.5x).",
+         _slew_ring),
     Case("boom_lateral", "Swing on a boom that bends sideways (point-like grab)",
          "the point mass on its string hung from a boom turning sideways on a hinge with a torsion spring: "
          "J l w^4 - (K l + g (J + m a^2)) w^2 + K g = 0, K the spring k L_boom^2 less gravity on the tilted boom",

@@ -186,6 +186,22 @@ def rotating_pendulum(length_m: float, radius_m: float, slew_rate_rad_s: float,
     return alpha, slow / TWO_PI, fast / TWO_PI
 
 
+def dahl_deflection_rad(torque_nm: float, breakaway_nm: float, stiffness_nm_rad: float) -> float:
+    """How far a Dahl contact, loaded from rest by a torque rising
+    monotonically to ``torque_nm`` (< the breakaway), has turned once the
+    body stands: F(theta) = F_c (1 - exp(-sigma theta / F_c)) = T, so
+    theta = -(F_c / sigma) ln(1 - T / F_c) (Dahl 1968; Olsson et al. 1998,
+    sec. 3.3). The torque's rise rate does not enter: the law depends on the
+    path, not on the time."""
+    return -(breakaway_nm / stiffness_nm_rad) * math.log(1.0 - torque_nm / breakaway_nm)
+
+
+def dahl_presliding_hz(stiffness_nm_rad: float, inertia_kg_m2: float) -> float:
+    """A body on a Dahl contact, swinging so little (|theta| << F_c / sigma)
+    that the contact acts as its tangent spring at rest, sigma."""
+    return math.sqrt(stiffness_nm_rad / inertia_kg_m2) / (2.0 * math.pi)
+
+
 def piston_pressure_pa(*, force_n: float, cylinders: int, piston_area_m2: float, annulus_area_m2: float,
                        rod_pressure_pa: float) -> float:
     """Piston-side pressure that balances a cylinder force F shared by n
