@@ -239,6 +239,7 @@ def _start_in_shape(twin, luff_rad: float, plane: str, q0: np.ndarray, coordinat
     stretch = twin.stretch_rest_m + model.static_stretch_m() + by_name.get("rope_stretch", 0.0)
     q = {SLEW: by_name.get("slew", 0.0), LUFF: luff_rad + by_name.get("luff", 0.0), STRETCH: stretch}
     twin.backend.set_state(q, dict.fromkeys(q, 0.0), quats)
+    twin.unload_ring(q[SLEW])
 
 
 def _start_and_seeds(system, mode, q0: np.ndarray, skip_s: float,

@@ -141,7 +141,13 @@ class Twin:
             {SLEW: slew_rate, LUFF: luff_rate},
             {"rope_0": _quat_mul(hang, deflect)},
         )
-        self.ring_friction_nm, self.ring_angle_rad = 0.0, slew_rad  # the ring unloaded where it is placed
+        self.unload_ring(slew_rad)
+
+    def unload_ring(self, slew_rad: float) -> None:
+        """A sticking slew ring unloaded at this slew angle: where a state is
+        set from outside (``place``, a mode survey's start), the ring has not
+        been turned there."""
+        self.ring_friction_nm, self.ring_angle_rad = 0.0, float(slew_rad)
 
     def set_paid_out_length(self, cable_length_m: float) -> None:
         """The winch has the rope at this unstretched free length: the rest
