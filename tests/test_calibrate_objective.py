@@ -136,6 +136,40 @@ def test_keys_the_ideal_drives_do_not_read_leave_the_replay_unchanged():
     assert factors_unused_by(default_factors(ds), "full") == ()
     assert {f.key for f in factors_unused_by(default_factors(ds), "slew")} == {
         "luff_drive.bulk_modulus_pa", "luff_drive.line_volume_m3"}
+    # Scoring the pressure's gain too, the carriage's keys count (below).
+    assert {f.key for f in factors_unused_by(default_factors(ds), "none", terms=("fid", "gain"))} == {
+        "slew_drive.bulk_modulus_pa", "slew_drive.line_volume_m3",
+        "luff_drive.bulk_modulus_pa", "luff_drive.line_volume_m3"}
+
+
+def test_the_slew_rings_friction_counts_where_the_ring_sticks_or_the_gain_is_scored():
+    """With an ideal slew drive the carriage follows the log. On the sliding
+    (regularised) ring 1.5 times the friction leaves the FID within 1e-4 and
+    moves the pressure per metre of swing a little; on a ring that sticks it
+    moves both, so the carriage's factors count there, or wherever the gain
+    is scored."""
+    from grabtwin.io.datasheet import with_values
+
+    ds = datasheet()
+    friction = ds.upper_carriage.slew_friction_nm
+    sticking = with_values(ds, {"upper_carriage.slew_friction_stiffness_nm_rad": 1e8})
+    figures = {}
+    for name, sheet in (("sliding", ds), ("sticking", sticking)):
+        replay = ReplayObjective(sheet, (LOG_05,), OPTIONS, terms=("fid", "gain"))
+        for factor in (1.0, 1.5):
+            _, doc = replay({"upper_carriage.slew_friction_nm": factor * friction})
+            log = doc["logs"][0]
+            figures[name, factor] = (log["fid"], log["swing"]["tangential"]["gain_ratio"])
+    # Measured: sliding FID +1.9e-5, gain 2.177 -> 2.191 (+0.64 %); sticking
+    # FID 0.8489 -> 0.8452, gain 2.452 -> 2.273 (-7.3 %).
+    (fid1, gain1), (fid2, gain2) = figures["sliding", 1.0], figures["sliding", 1.5]
+    assert abs(fid2 - fid1) < 1e-4 and 0.002 < gain2 / gain1 - 1.0 < 0.02
+    (fid1, gain1), (fid2, gain2) = figures["sticking", 1.0], figures["sticking", 1.5]
+    assert abs(fid2 - fid1) > 1e-3 and gain2 / gain1 - 1.0 < -0.03
+    carriage = {"upper_carriage.slew_inertia_kg_m2", "upper_carriage.slew_friction_nm",
+                "upper_carriage.slew_damping_nm_s"}
+    assert not carriage & keys_unused_by("none", sticking_ring=True)
+    assert not carriage & {f.key for f in factors_unused_by(default_factors(sticking), "none", sticking_ring=True)}
 
 
 def test_the_carriage_cannot_move_the_fidelity_with_an_ideal_slew_drive():

@@ -158,11 +158,14 @@ def _check_count(name: str, value: int | None, minimum: int) -> None:
 
 
 def resolve_factors(datasheet, factors_path: Path | None, hydraulics: str, levels: int | None,
-                    *, style: OptionStyle = "python", fmus=None):
-    """(factors, dropped): the calibration factors for this replay mode.
+                    *, style: OptionStyle = "python", fmus=None, terms: tuple[str, ...] = ("fid",)):
+    """(factors, dropped): the calibration factors for this replay mode and
+    objective ``terms``.
 
     Factors that the replay cannot see (hydraulic-only keys with ideal
-    drives, keys the mapped FMUs ``fmus`` do not read) are dropped, from the defaults and from a factor file alike (the
+    drives, keys the mapped FMUs ``fmus`` do not read, the carriage's with
+    an ideal slew drive where only the FID is scored and the slew ring
+    slides) are dropped, from the defaults and from a factor file alike (the
     plan says which): their "calibrated" values would be whatever the best
     design point happened to draw. A file left with no factor is an error.
     """
@@ -171,7 +174,8 @@ def resolve_factors(datasheet, factors_path: Path | None, hydraulics: str, level
 
     source = str(factors_path) if factors_path is not None else "grabtwin/calibrate/default_factors.toml"
     given = load_factors(factors_path, datasheet) if factors_path is not None else default_factors(datasheet)
-    dropped = factors_unused_by(given, hydraulics, fmus)
+    sticking = datasheet.upper_carriage.slew_friction_stiffness_nm_rad is not None
+    dropped = factors_unused_by(given, hydraulics, fmus, terms, sticking)
     factors = tuple(f for f in given if f not in dropped)
     if not factors:
         mode = _name("hydraulics", style)
@@ -455,7 +459,8 @@ def calibrate(
         raise CalibrateInputError(f"{exc} (choose {n('objective')} without it)") from None
 
     factors_path = None if factors is None else Path(factors)
-    chosen, dropped = resolve_factors(ds, factors_path, hydraulics, levels, style=style, fmus=options.fmus)
+    chosen, dropped = resolve_factors(ds, factors_path, hydraulics, levels, style=style, fmus=options.fmus,
+                                      terms=terms)
     n_runs = _design_size(design, chosen, runs, levels, style)
     budget = refine if refine is not None else DEFAULT_REFINE_PER_FACTOR * len(chosen)
     out = Path(out)

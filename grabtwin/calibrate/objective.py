@@ -106,8 +106,15 @@ _FMU_DRIVES: Mapping[str, tuple[str, ...]] = {"none": (), "slew": ("slew",), "fu
 
 # With an ideal slew drive the tracking loop makes the carriage follow the
 # log kinematically: its inertia, friction and damping change the drive
-# torque's level and transients, not the oscillation frequencies the fidelity
+# torque's level and transients, not the oscillation frequencies the FID
 # scores (measured: <= 0.06 % on the swing over their whole default bands).
+# The level is what the pressure gain scores (1.5 times the friction moves
+# the sample's gain by 0.64 %, tests/test_calibrate_objective.py), and a ring
+# that sticks carries most of the pressure while the carriage stands
+# (benchmarks/slew_stiction.py), which moves the FID too (-3.6e-3 there):
+# the keys count for an objective with more than the FID, or with a sticking
+# ring.
+RING_STIFFNESS_KEY = "upper_carriage.slew_friction_stiffness_nm_rad"
 _CARRIAGE_KEYS = (
     "upper_carriage.slew_inertia_kg_m2", "upper_carriage.slew_friction_nm", "upper_carriage.slew_damping_nm_s",
 )
@@ -124,12 +131,15 @@ def fmu_datasheet_keys(drive: str, fmus: Any = None) -> frozenset[str]:
     return frozenset(mapping.datasheet_keys)
 
 
-def keys_unused_by(hydraulics: str, fmus: Any = None) -> frozenset[str]:
-    """Datasheet keys ("section.key") that cannot change the fidelity of a
-    replay with this hydraulics mode and these FMUs (``fmus``: the replay's
-    FmuMappings, None for ours): keys an FMU would read (ours, or the mapped
-    supplier's) that nothing reads in this mode, and (with an ideal slew
-    drive) the carriage's, read without effect on the frequencies."""
+def keys_unused_by(hydraulics: str, fmus: Any = None, terms: Sequence[str] = ("fid",),
+                   sticking_ring: bool = False) -> frozenset[str]:
+    """Datasheet keys ("section.key") that cannot change the objective
+    ``terms`` of a replay with this hydraulics mode and these FMUs
+    (``fmus``: the replay's FmuMappings, None for ours): keys an FMU would
+    read (ours, or the mapped supplier's) that nothing reads in this mode,
+    and (with an ideal slew drive, the FID alone scored and the slew ring
+    sliding, ``sticking_ring`` False) the carriage's, read without effect on
+    the frequencies."""
     if hydraulics not in _FMU_DRIVES:
         raise ValueError(f"hydraulics: {hydraulics!r} is not one of none, slew, full")
     from grabtwin.twin.drives import FmuMappings
@@ -145,14 +155,18 @@ def keys_unused_by(hydraulics: str, fmus: Any = None) -> frozenset[str]:
         else:
             read = {section + k for k in _IDEAL_DRIVE_READS[drive]}
         unused |= candidates - read
-    if "slew" not in _FMU_DRIVES[hydraulics]:
+    if "slew" not in _FMU_DRIVES[hydraulics] and tuple(terms) == ("fid",) and not sticking_ring:
         unused |= set(_CARRIAGE_KEYS)
     return frozenset(unused)
 
 
-def factors_unused_by(factors: Sequence[Factor], hydraulics: str, fmus: Any = None) -> tuple[Factor, ...]:
-    """The factors a replay with this hydraulics mode (and these FMUs) cannot see (calibrating them is noise)."""
-    unused = keys_unused_by(hydraulics, fmus)
+def factors_unused_by(factors: Sequence[Factor], hydraulics: str, fmus: Any = None,
+                      terms: Sequence[str] = ("fid",), sticking_ring: bool = False) -> tuple[Factor, ...]:
+    """The factors a replay with this hydraulics mode (and these FMUs) cannot
+    see in the objective ``terms`` (calibrating them is noise). A factor on
+    the ring's pre-sliding stiffness makes the ring a sticking one."""
+    sticking = sticking_ring or any(f.key == RING_STIFFNESS_KEY for f in factors)
+    unused = keys_unused_by(hydraulics, fmus, terms, sticking)
     return tuple(f for f in factors if f.key in unused)
 
 
