@@ -251,7 +251,7 @@ def test_a_sticking_ring_holds_a_torque_below_its_breakaway(backend):
     curve = -(fc / sigma) * math.log(0.5)
     # Measured: +2.5e-4 off the curve at the ramp's end (its lag); then the
     # ramp's residual ringing ratchets the ring on, +4.9e-3 of the curve in
-    # 10 s (Dahl's law drifts under vibration: Olsson et al. 1998, sec. 3.3),
+    # 10 s (Dahl's law drifts under a vibrating load),
     # 3.3e-8 rad/s, 6.0e-5 of the sliding ring's creep (which is eps atanh(1/2)
     # to 2.4e-7).
     assert abs(sticking[held][0] / curve - 1.0) < 5e-4

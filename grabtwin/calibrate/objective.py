@@ -114,10 +114,11 @@ _FMU_DRIVES: Mapping[str, tuple[str, ...]] = {"none": (), "slew": ("slew",), "fu
 # (benchmarks/slew_stiction.py), which moves the FID too (-3.6e-3 there):
 # the keys count for an objective with more than the FID, or with a sticking
 # ring.
-RING_STIFFNESS_KEY = "upper_carriage.slew_friction_stiffness_nm_rad"
 _CARRIAGE_KEYS = (
     "upper_carriage.slew_inertia_kg_m2", "upper_carriage.slew_friction_nm", "upper_carriage.slew_damping_nm_s",
 )
+# Given (or calibrated), the slew ring sticks (grabtwin.twin.forces.dahl_friction_nm).
+RING_STIFFNESS_KEY = "upper_carriage.slew_friction_stiffness_nm_rad"
 
 
 def fmu_datasheet_keys(drive: str, fmus: Any = None) -> frozenset[str]:

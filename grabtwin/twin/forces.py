@@ -30,9 +30,10 @@ def dahl_friction_nm(friction_nm: float, step_rad: float, breakaway_nm: float, s
     A ring that stands keeps its torque; turned a little it resists as a
     spring of stiffness sigma; turned far (|step| >> F_c / sigma) it slides
     at F_c. Unlike the regularised Coulomb law it needs no rate and holds a
-    torque below F_c at rest, at any time step (Dahl, "A solid friction
-    model", Aerospace Corp. TOR-0158, 1968; Olsson et al., "Friction models
-    and friction compensation", Eur. J. Control 4, 1998, sec. 3.3)."""
+    torque below F_c at rest, at any time step; under a vibrating load it
+    creeps on slowly, a known property of the law (Dahl, "A solid friction
+    model", The Aerospace Corporation, 1968; Olsson et al., "Friction models
+    and friction compensation", Eur. J. Control 4, 1998)."""
     if step_rad == 0.0:
         return friction_nm
     s = 1.0 if step_rad > 0.0 else -1.0

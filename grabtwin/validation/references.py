@@ -190,8 +190,8 @@ def dahl_deflection_rad(torque_nm: float, breakaway_nm: float, stiffness_nm_rad:
     """How far a Dahl contact, loaded from rest by a torque rising
     monotonically to ``torque_nm`` (< the breakaway), has turned once the
     body stands: F(theta) = F_c (1 - exp(-sigma theta / F_c)) = T, so
-    theta = -(F_c / sigma) ln(1 - T / F_c) (Dahl 1968; Olsson et al. 1998,
-    sec. 3.3). The torque's rise rate does not enter: the law depends on the
+    theta = -(F_c / sigma) ln(1 - T / F_c) (Dahl 1968; Olsson et al. 1998).
+    The torque's rise rate does not enter: the law depends on the
     path, not on the time."""
     return -(breakaway_nm / stiffness_nm_rad) * math.log(1.0 - torque_nm / breakaway_nm)
 
