@@ -36,7 +36,7 @@ from hypothesis import strategies as st
 
 from grabtwin.fmu_bridge.errors import FmuMappingError
 from grabtwin.fmu_bridge.mapping import builtin_mapping_path, load_mapping
-from grabtwin.io.datasheet import PLAUSIBLE_BOUNDS, DatasheetError, load_datasheet
+from grabtwin.io.datasheet import ABSENT_MEANS_NONE, PLAUSIBLE_BOUNDS, DatasheetError, load_datasheet
 from grabtwin.io.machine_log import LogDropoutWarning, LogError, read_log
 from grabtwin.io.units import COLUMN_QUANTITY, PRESSURE_COLUMNS, UNIT_FACTORS
 
@@ -311,8 +311,8 @@ def test_datasheet_reader_raises_only_datasheet_errors(scratch, data):
         for section, keys in PLAUSIBLE_BOUNDS.items():
             for key, (low, high, _) in keys.items():
                 value = getattr(getattr(ds, section), key)
-                if value is None:  # an optional key whose absence is its meaning (a rigid boom)
-                    assert (section, key) == ("boom", "lateral_stiffness_n_m")
+                if value is None:  # an optional key whose absence is its meaning (a rigid boom, a sliding ring)
+                    assert (section, key) in ABSENT_MEANS_NONE
                     continue
                 assert low <= (len(value) if isinstance(value, str) else value) <= high, (section, key)
 

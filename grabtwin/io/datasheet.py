@@ -276,6 +276,11 @@ _SCHEMA: dict[str, tuple[type, dict[str, _Key]]] = {
 # test rig or a calibration moves a value beyond the real machines, the bound
 # says so. For [machine] name the bounds are its length in characters.
 
+# The optional keys whose absence is their meaning (a rigid boom, a ring
+# that slides): left out, the dataclass holds None.
+ABSENT_MEANS_NONE: frozenset[tuple[str, str]] = frozenset(
+    (section, key) for section, (_, keys) in _SCHEMA.items() for key, spec in keys.items() if spec.default is _absent)
+
 PLAUSIBLE_BOUNDS: Mapping[str, Mapping[str, tuple[float, float, str]]] = MappingProxyType({
     "machine": MappingProxyType({
         "name": (0, 200, "characters"),              # free text, one line
