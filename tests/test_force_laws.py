@@ -221,9 +221,10 @@ def test_the_dahl_loop_dissipates_its_closed_form():
     area = float(np.sum(0.5 * (f_last[1:] + f_last[:-1]) * np.diff(angle[last])))  # the work against the ring
     r = math.tanh(sigma * amplitude / fc)
     closed = 4.0 * amplitude * fc - 2.0 * fc**2 / sigma * (1.0 + r) * (1.0 - math.exp(-2.0 * sigma * amplitude / fc))
-    # Measured: 0.0 relative (the trapezoid sum over 1e4 steps a cycle).
-    assert area == pytest.approx(closed, rel=1e-5)
-    assert np.max(np.abs(friction[last])) == pytest.approx(fc * r, rel=1e-9)
+    # Measured: -6.6e-8 relative (the trapezoid sum over 1e4 steps a cycle);
+    # the loop's tips at F_c tanh(sigma A / F_c) to 4e-16.
+    assert area == pytest.approx(closed, rel=5e-7)
+    assert np.max(np.abs(friction[last])) == pytest.approx(fc * r, rel=1e-12)
 
 
 @pytest.mark.parametrize("backend", BACKENDS)

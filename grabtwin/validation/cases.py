@@ -40,7 +40,7 @@ from grabtwin.model.parameters import (
     tip_position_m,
 )
 from grabtwin.twin.controller import PidGains
-from grabtwin.twin.machine import max_stable_timestep_s
+from grabtwin.twin.machine import Twin, max_stable_timestep_s
 from grabtwin.twin.pressures import (
     annulus_area_m2,
     piston_area_m2,
@@ -54,6 +54,7 @@ from grabtwin.validation.free_swing import hanging_grab
 from grabtwin.validation.pendulum import swing_frequencies_hz
 from grabtwin.validation.rig import (
     UNDAMPED,
+    PdHold,
     Pose,
     RigRecord,
     centred_slew_fmu,
@@ -829,9 +830,6 @@ def _ring_run(ds: Datasheet, backend: str, duration_s: float, *, slew_rate: floa
               torque: Callable[[float], float] = lambda t: 0.0) -> tuple[np.ndarray, np.ndarray]:
     """The carriage on the ring with no drive but ``torque(t)``, the boom
     held at HOLD_HZ: (t, slew angle) at every step."""
-    from grabtwin.twin.machine import Twin
-    from grabtwin.validation.rig import PdHold
-
     dt = timestep_s(mechanical_model(ds, RING_CABLE_M, UNDAMPED))
     with Twin(ds, RING_CABLE_M, backend=backend, timestep_s=dt, options=UNDAMPED) as twin:
         m = twin.model
