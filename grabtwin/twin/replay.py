@@ -23,7 +23,7 @@ from __future__ import annotations
 import math
 import time as _time
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -148,6 +148,39 @@ def replay(datasheet: Datasheet, log: MachineLog, options: ReplayOptions = Repla
         columns=columns, backend=options.backend, timestep_s=dt, segments=twin.model.segments,
         wall_time_s=wall, simulated_time_s=float(core.time - dt - t_log[0]),
     )
+
+
+# What a replay's drives follow; the rest of the log is what they are scored against.
+_REFERENCE_JOINTS = (("slew_angle", "slew_rate"), ("luff_angle", "luff_rate"))
+
+
+def hold_at_rest(log: MachineLog, segment: tuple[float, float]) -> MachineLog:
+    """The log with its slew and luff angles held at their values at the
+    start of ``segment`` (t0, t1) [s] over it, their rates zero there; every
+    other column, the pressures and the grab sensors among them, as recorded.
+
+    While the machine stands after a slew the recorded carriage still turns
+    by a fraction of a milliradian under the swing's pull (its ring's
+    friction loops, benchmarks/slew_stiction.py). A replay that follows that
+    motion is driven by the real swing's phase, so the decay it shows is
+    partly the log's; replayed on this log, the swing over the segment is
+    the twin's own (benchmarks/swing_at_rest.py)."""
+    t0, t1 = (float(v) for v in segment)
+    t = log.time
+    if not (math.isfinite(t0) and math.isfinite(t1) and t[0] <= t0 < t1 <= t[-1]):
+        raise ValueError(f"{log.source}: segment {segment!r} is not a time span inside the log "
+                         f"({t[0]:g} ... {t[-1]:g} s)")
+    inside = (t >= t0) & (t <= t1)
+    first = int(np.argmax(inside))
+    columns = dict(log.columns)
+    for angle, rate in _REFERENCE_JOINTS:
+        for name, value in ((angle, log[angle][first]), (rate, 0.0)):
+            if name in columns:
+                held = np.array(columns[name], dtype=float)
+                held[inside] = value
+                held.setflags(write=False)
+                columns[name] = held
+    return replace(log, columns=columns)
 
 
 def log_reference(log: MachineLog, options: ReplayOptions):
