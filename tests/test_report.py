@@ -334,8 +334,9 @@ def test_the_swing_decay_and_gain_shown_are_result_jsons(tree, dirs):
     for row, w in zip(rows, result["swing"]):
         assert float(row[1]) == pytest.approx(w["zeta_real"], rel=1e-2)
         assert float(row[3]) == pytest.approx(w["zeta_sim"], rel=1e-2)
-        assert float(row[4]) == pytest.approx(w["pressure_per_m_real"] / 1e5, abs=0.05)
-        value, ratio = row[6].split(" (×")
+        assert float(row[4]) == pytest.approx(w["zeta_sim_at_rest"], rel=1e-2)
+        assert float(row[5]) == pytest.approx(w["pressure_per_m_real"] / 1e5, abs=0.05)
+        value, ratio = row[7].split(" (×")
         assert float(value) == pytest.approx(w["pressure_per_m_sim"] / 1e5, abs=0.05)
         assert float(ratio.rstrip(")")) == pytest.approx(w["pressure_per_m_sim"] / w["pressure_per_m_real"], abs=0.005)
 

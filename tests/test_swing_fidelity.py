@@ -170,6 +170,14 @@ def test_result_json_and_the_table_report_gain_and_decay(tmp_path):
     assert r["fid_initial"] == pytest.approx(0.8503, abs=5e-4)
     assert {s["direction"] for s in r["swing"]} == {"tangential", "radial"}
     assert all(c["zeta_real"] is not None for c in r["components"] if c["signal"].startswith("grab_"))
+    # Beside each tracked decay, the twin's own, held at rest (tests/test_hold_at_rest.py): a swing that
+    # hardly decays, its energy taken only by the boom's hinge damping and the held carriage's small
+    # give (measured 2.3e-4 and 4.9e-4
+    # here, the boom at 1.1e5 N/m, against 0.0094 and 0.0032 tracked; 1.5e-4 and -5.6e-5 at the
+    # main job's stiffer 2.3e5 N/m).
+    assert all(-1e-4 < s["zeta_sim_at_rest"] < 1e-3 for s in r["swing"]), r["swing"]
+    tangential = next(s for s in r["swing"] if s["direction"] == "tangential")
+    assert tangential["zeta_sim_at_rest"] < 0.1 * tangential["zeta_sim"]
     with pytest.raises(CalibrateInputError, match="Call again with fresh=True"):
         calibrate(ds_path, [log], tmp_path, runs=3, refine=0, workers=1)
     from grabtwin.calibrate.report import summary_text
@@ -177,3 +185,5 @@ def test_result_json_and_the_table_report_gain_and_decay(tmp_path):
     text = summary_text(r, res.factors)
     assert "gain fidelity" in text and "decay fidelity" in text and "objective fid+gain+decay" in text
     assert "tangential (grab_tangential)" in text and "52.0 (slew_dp)" in text
+    head = next(line for line in text.splitlines() if line.startswith("swing "))
+    assert "zeta sim calibrated  at rest" in head

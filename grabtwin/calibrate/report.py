@@ -25,6 +25,7 @@ import numpy as np
 from grabtwin.calibrate.factors import Factor
 from grabtwin.calibrate.store import RunRecord
 from grabtwin.io.datasheet import Datasheet, save_datasheet, with_values
+from grabtwin.twin.replay import hold_at_rest
 
 __all__ = [
     "FrequencyRow",
@@ -108,10 +109,16 @@ class SwingRow:
     pressure_per_m_real: float | None  # [Pa/m]
     pressure_per_m_sim_initial: float | None
     pressure_per_m_sim: float | None
+    # The calibrated twin's own decay: replayed with the slew and luff held
+    # at rest over the segment (grabtwin.twin.replay.hold_at_rest), where
+    # zeta_sim is partly the recorded carriage's motion followed.
+    zeta_sim_at_rest: float | None = None
 
 
-def swing_rows(calibrated: Any, initial: Any | None) -> list[SwingRow]:
-    """One row per swing direction a recorded log shows, from the objective's components documents."""
+def swing_rows(calibrated: Any, initial: Any | None,
+               at_rest: Mapping[tuple[str, str], float | None] | None = None) -> list[SwingRow]:
+    """One row per swing direction a recorded log shows, from the objective's components documents;
+    ``at_rest``: (log, direction) -> the calibrated twin's damping ratio held at rest."""
     from grabtwin.calibrate.swing_fidelity import DIRECTIONS
 
     cal_logs = _logs(calibrated)
@@ -126,6 +133,7 @@ def swing_rows(calibrated: Any, initial: Any | None) -> list[SwingRow]:
                 zeta_real=c["zeta_real"], zeta_sim_initial=i.get("zeta_sim"), zeta_sim=c["zeta_sim"],
                 pressure_signal=c["pressure_signal"], pressure_per_m_real=c["pressure_per_m_real"],
                 pressure_per_m_sim_initial=i.get("pressure_per_m_sim"), pressure_per_m_sim=c["pressure_per_m_sim"],
+                zeta_sim_at_rest=None if at_rest is None else at_rest.get((cal["log"], d)),
             ))
     return rows
 
@@ -145,10 +153,12 @@ def format_swing_table(rows: Sequence[SwingRow]) -> str:
     """The swing's decay and pressure gain as fixed-width text (one line per log and direction)."""
     several = len({r.log for r in rows}) > 1
     head = (["log"] if several else []) + ["swing", "zeta real", "zeta sim initial", "zeta sim calibrated",
-                                            "pressure per m real [bar/m]", "sim initial", "sim calibrated"]
+                                            "at rest", "pressure per m real [bar/m]", "sim initial",
+                                            "sim calibrated"]
     body = [
         ([r.log] if several else [])
         + [f"{r.direction} ({r.source})", _fmt_zeta(r.zeta_real), _fmt_zeta(r.zeta_sim_initial), _fmt_zeta(r.zeta_sim),
+           _fmt_zeta(r.zeta_sim_at_rest),
            "-" if r.pressure_per_m_real is None else f"{r.pressure_per_m_real / 1e5:.1f} ({r.pressure_signal})",
            _fmt_gain(r.pressure_per_m_sim_initial, r.pressure_per_m_real),
            _fmt_gain(r.pressure_per_m_sim, r.pressure_per_m_real)]
@@ -397,6 +407,7 @@ def write_outputs(
     fid_initial_by_log = {} if initial is None else {d["log"]: d["fid"] for d in initial.components["logs"]}
 
     plots = []
+    at_rest: dict[tuple[str, str], float | None] = {}
     for rec, name, cal_log in zip(recorded, _plot_names(recorded), best.components["logs"]):
         simulated = {
             "initial": None if initial is None else objective.simulate(datasheet, rec).columns,
@@ -405,6 +416,9 @@ def write_outputs(
         plot_spectra(out / name, rec.name, rec.segment, objective.signals, rec.log.columns, simulated,
                      cal_log["matches"])
         plots.append(name)
+        held = dataclasses.replace(rec, log=hold_at_rest(rec.log, rec.segment))
+        _, swing = objective.score(objective.simulate(calibrated_ds, held).columns, held)
+        at_rest.update({(cal_log["log"], d): row["zeta_sim"] for d, row in swing.rows().items()})
     plot_design(out / "fid_design.png", list(records), factors, best)
     plots.append("fid_design.png")
 
@@ -437,7 +451,7 @@ def write_outputs(
             }
             for r, m in zip(rows, matches)
         ],
-        "swing": [dataclasses.asdict(r) for r in swing_rows(best.components, initial_doc)],
+        "swing": [dataclasses.asdict(r) for r in swing_rows(best.components, initial_doc, at_rest)],
         "parameters": {
             "initial": dict(outcome.initial_parameters),
             "calibrated": dict(outcome.best_parameters),

@@ -585,13 +585,17 @@ def calibration_section(inp: CalibrationInput, anchor: str) -> str:
             rows.append(([_txt(w.get("log", "?"))] if several else [])
                         + [_txt(f"{w.get('direction', '?')} ({w.get('source', '?')})"),
                            _num(format_value(w.get("zeta_real"), 3)), _num(format_value(w.get("zeta_sim_initial"), 3)),
-                           _num(format_value(w.get("zeta_sim"), 3)),
+                           _num(format_value(w.get("zeta_sim"), 3)), _num(format_value(w.get("zeta_sim_at_rest"), 3)),
                            _num(_bar_per_m(real, None)), _num(_bar_per_m(w.get("pressure_per_m_sim_initial"), real)),
                            _num(_bar_per_m(w.get("pressure_per_m_sim"), real))])
         parts.append("<h3>Swing decay and pressure per metre of swing: recorded and simulated</h3>")
         parts.append(_table((["log"] if several else []) + [
-            "swing", "damping ratio recorded", "datasheet", "calibrated", "pressure per m recorded [bar/m]",
-            "datasheet", "calibrated"], rows, cls="data swing"))
+            "swing", "damping ratio recorded", "datasheet", "calibrated", "calibrated, held at rest",
+            "pressure per m recorded [bar/m]", "datasheet", "calibrated"], rows, cls="data swing"))
+        parts.append('<p class="note">Held at rest: the calibrated twin replayed with its slew and luff held '
+                     "where they stand over the analysed segment, so the decay is its own; the replay beside it "
+                     "follows the recorded carriage's small turns there, which carry the real swing's decay "
+                     "into the twin (BENCHMARKS.md, \"The swing at rest\").</p>")
 
     parts.append("<h3>Spectra</h3>")
     for image in inp.spectra:
