@@ -12,13 +12,18 @@ This replays each bundled sample twice on one calibrated twin (the main
 job's, fitted to ``--fit``): as grabtwin does, and **held at rest**
 (grabtwin.twin.replay.hold_at_rest): over the log's free segment (the one
 every figure is measured on) the slew and luff references stay at their
-values at its start, so the swing there is the twin's own. Each with the slew ring as the datasheet
-gives it (sliding) and sticking (Dahl: ``--ring-friction`` times the
-datasheet's friction, ``--ring-stiffness``), and under ``--hydraulics`` none
-and slew. Per run: the tangential swing's frequency error, its damping
-ratio simulated over recorded, its pressure per metre simulated over
-recorded, the radial swing's damping ratio, and the carriage's own small
-motion in the free segment (RMS about its mean, recorded beside it).
+values at its start, so the swing there is the twin's own. Each with the
+slew ring as the datasheet gives it (sliding) and sticking (Dahl:
+``--ring-friction`` times the datasheet's friction, ``--ring-stiffness``),
+and under ``--hydraulics`` none and slew. Last, on the full twin with the
+log's ``valve_slew`` on the slew valve and nothing closing a loop on the
+slew angle (grabtwin.assist.closed_loop.replay_controlled without a
+controller): the machine as the operator drives it, its slew, its stop and
+its small turns after it the twin's own. Per run: the tangential swing's
+frequency error, its damping ratio simulated over recorded, its pressure
+per metre simulated over recorded, the radial swing's damping ratio, and
+the carriage's own small motion in the free segment (RMS about its mean,
+recorded beside it).
 
 Also printed: the stiffness with which each drive holds the carriage, the
 ideal drive's tracking PD (kp) against the locked oil column of the
@@ -38,6 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
+from grabtwin.assist.closed_loop import replay_controlled
 from grabtwin.calibrate.api import calibrate
 from grabtwin.calibrate.objective import ReplayObjective
 from grabtwin.io.datasheet import load_datasheet, with_values
@@ -57,18 +63,21 @@ def carriage_rms_mrad(columns, segment) -> float:
 
 
 def run(job):
-    sheet_path, log_path, hydraulics, ring, held, friction, stiffness = job
+    sheet_path, log_path, hydraulics, ring, mode, friction, stiffness = job
     ds = load_datasheet(sheet_path)
     if ring == "sticking":
         ds = with_values(ds, {"upper_carriage.slew_friction_nm": friction * ds.upper_carriage.slew_friction_nm,
                               "upper_carriage.slew_friction_stiffness_nm_rad": stiffness})
-    objective = ReplayObjective(ds, (log_path,), ReplayOptions(backend="mujoco", hydraulics=hydraulics),
-                                terms=("fid", "gain", "decay"))
+    options = ReplayOptions(backend="mujoco", hydraulics=hydraulics)
+    objective = ReplayObjective(ds, (log_path,), options, terms=("fid", "gain", "decay"))
     recorded = objective.recorded()[0]
     recorded_moved = carriage_rms_mrad(recorded.log.columns, recorded.segment)
-    if held:
-        recorded = dataclasses.replace(recorded, log=hold_at_rest(recorded.log, recorded.segment))
-    sim = objective.simulate(ds, recorded).columns
+    if mode == "operator's valve":
+        sim = replay_controlled(ds, recorded.log, None, options).columns
+    else:
+        if mode == "held at rest":
+            recorded = dataclasses.replace(recorded, log=hold_at_rest(recorded.log, recorded.segment))
+        sim = objective.simulate(ds, recorded).columns
     fid, swing = objective.score(sim, recorded)
     return job, fid.fid, swing.rows(), carriage_rms_mrad(sim, recorded.segment), recorded_moved
 
@@ -98,19 +107,21 @@ def main() -> None:
     print(f"fitted to {args.fit}: {', '.join(f'{k.split(chr(46))[-1]} {v:.4g}' for k, v in fit.parameters.items())}")
     print(f"holding stiffness: ideal drive's PD kp {slew_gains.kp:.3g} N.m/rad, locked oil column {k_oil:.3g} N.m/rad"
           f" (ratio {slew_gains.kp / k_oil:.1f})\n")
-    jobs = [(str(fit.datasheet_path), str(SAMPLES / f"{n}.csv"), hyd, ring, held, args.ring_friction,
+    jobs = [(str(fit.datasheet_path), str(SAMPLES / f"{n}.csv"), hyd, ring, mode, args.ring_friction,
              args.ring_stiffness)
-            for hyd in args.hydraulics for ring in ("sliding", "sticking") for n in NAMES for held in (False, True)]
+            for hyd, modes in [*((h, ("tracked", "held at rest")) for h in args.hydraulics),
+                               ("full", ("operator's valve",))]
+            for ring in ("sliding", "sticking") for n in NAMES for mode in modes]
     print("| hydraulics | ring | log | replay | FID | tang. f error | tang. ζ sim÷rec | tang. pressure/m sim÷rec | "
           "radial ζ sim (rec) | carriage RMS sim (rec) [mrad] |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     with ProcessPoolExecutor(args.workers) as ex:
         for job, fid, swing, moved, recorded_moved in ex.map(run, jobs):
-            _, log, hyd, ring, held, _, _ = job
+            _, log, hyd, ring, mode, _, _ = job
             tang, rad = swing["tangential"], swing.get("radial", {})
             f_err = None if tang["f_sim_hz"] is None else (tang["f_sim_hz"] / tang["f_real_hz"] - 1) * 100
             z = None if tang["zeta_sim"] is None else tang["zeta_sim"] / tang["zeta_real"]
-            print(f"| {hyd} | {ring} | {Path(log).stem} | {'held at rest' if held else 'tracked'} | {fid:.4f} | "
+            print(f"| {hyd} | {ring} | {Path(log).stem} | {mode} | {fid:.4f} | "
                   f"{_f(f_err, '+.2f')} % | {_f(z, '.2f')} | {_f(tang['gain_ratio'], '.2f')} | "
                   f"{_f(rad.get('zeta_sim'), '+.4f')} ({_f(rad.get('zeta_real'), '+.4f')}) | "
                   f"{moved:.3f} ({recorded_moved:.3f}) |", flush=True)

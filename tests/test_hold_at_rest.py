@@ -77,3 +77,34 @@ def test_the_decay_a_tracked_replay_shows_is_the_logs_and_held_the_twin_is_passi
     t = sim["time"]
     inside = (t >= rec.segment[0]) & (t <= rec.segment[1])
     assert np.std(sim["slew_angle"][inside]) < 1e-4
+
+
+def test_on_the_operators_valve_the_carriage_and_its_decay_are_the_twins_own():
+    """The full twin with the log's valve_slew on its slew valve and nothing
+    else (replay_controlled without a controller): the carriage's slew, its
+    stop and its small turns under the swing are the twin's, not the log's,
+    and so is the swing's decay. On sample-01's ballpark datasheet the slew
+    ends 3.1 deg short of the recorded one (the datasheet's valve), the
+    carriage then turns 0.41 mrad RMS (recorded 0.33) and the tangential
+    swing decays at 1.21x the recorded damping ratio, where the tracked
+    replay of the same twin shows 0.38x: issue #12's 25 % holds here. The
+    radial swing decays too (+0.0037): nothing on the slew valve pumps it."""
+    from grabtwin.assist.closed_loop import replay_controlled
+
+    ds, _ = sample("sample-01-slew90-L05")
+    options = ReplayOptions(backend="mujoco", hydraulics="full")
+    objective = ReplayObjective(ds, (str(SAMPLE_DIR / "sample-01-slew90-L05.csv"),), options,
+                                terms=("fid", "gain", "decay"))
+    rec = objective.recorded()[0]
+    sim = replay_controlled(ds, rec.log, None, options).columns
+    assert np.array_equal(sim["valve_slew"], rec.log["valve_slew"])
+    rows = objective.score(sim, rec)[1].rows()
+    tangential, radial = rows["tangential"], rows["radial"]
+    assert tangential["zeta_sim"] / tangential["zeta_real"] == pytest.approx(1.0, abs=0.25)
+    assert radial["zeta_sim"] > 0.0
+    t = sim["time"]
+    inside = (t >= rec.segment[0]) & (t <= rec.segment[1])
+    end_deg = np.degrees(sim["slew_angle"][inside][0] - rec.log["slew_angle"][inside][0])
+    assert -5.0 < end_deg < -1.0, end_deg
+    turns, recorded_turns = np.std(sim["slew_angle"][inside]), np.std(rec.log["slew_angle"][inside])
+    assert 0.5 < turns / recorded_turns < 2.0, (turns, recorded_turns)

@@ -352,14 +352,17 @@ def cable_length_for_frequency_error(datasheet: Datasheet, cable_length_m: float
     return float(brentq(lambda length: freq(length) - target, lo, hi, xtol=1e-6))
 
 
-def replay_controlled(datasheet: Datasheet, log, controller: SlewController,
+def replay_controlled(datasheet: Datasheet, log, controller: SlewController | None,
                       options: ReplayOptions = ReplayOptions(hydraulics="full")):
     """A recorded log replayed on the full twin with ``controller`` on the
     slew valve (``grabtwin simulate --damping``): the log's ``valve_slew``
     is the operator's intent and goes to the valve through the controller;
     the luff and the rope follow the log as in a replay. The controller is
-    fed the twin's own samples at the log's times. Returns the replay's
-    result, its ``valve_slew`` the commands sent."""
+    fed the twin's own samples at the log's times. ``controller`` None: the
+    operator's command alone goes to the valve, so the carriage's slew, its
+    stop and its small turns under the swing afterwards are the twin's own
+    (a replay's follow the log's). Returns the replay's result, its
+    ``valve_slew`` the commands sent."""
     import time as _time
 
     from grabtwin.twin.references import CausalReference
@@ -375,7 +378,8 @@ def replay_controlled(datasheet: Datasheet, log, controller: SlewController,
     t_log = log.time
     dt = options.timestep_s
     reference = log_reference(log, options)
-    controller.reset()
+    if controller is not None:
+        controller.reset()
     operator = log["valve_slew"].tolist()
     cables = log["cable_length"].tolist()
     no_noise = np.zeros(len(PRESSURES))
@@ -406,7 +410,7 @@ def replay_controlled(datasheet: Datasheet, log, controller: SlewController,
     out["cable_rate"] = np.gradient(out["cable_length"], t_log) if hoisting else np.zeros(len(t_log))
     # The command that went to the valve at each sample (the core records the
     # valve of the step it was taken at, which is the previous sample's).
-    out["valve_slew"] = np.asarray(outputs["valve_slew"])
+    out["valve_slew"] = np.asarray(outputs["valve_slew"] if controller is not None else operator)
     return ReplayResult(columns={"time": t_log.copy(), **out}, backend=options.backend, timestep_s=dt,
                         segments=twin.model.segments, wall_time_s=wall,
                         simulated_time_s=float(core.time - dt - t_log[0]))
