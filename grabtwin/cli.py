@@ -68,6 +68,9 @@ def cmd_simulate(args) -> int:
 
     options = replay_options(args)  # bad options fail before the files are read
     controller = None
+    if args.operator_valve and options.hydraulics != "full":
+        raise BadInput(f"--operator-valve: the log's valve_slew goes to the slew FMU's valve; it needs "
+                       f"--hydraulics full (got {options.hydraulics})")
     if args.damping is not None:
         if options.hydraulics != "full":
             raise BadInput(f"--damping {args.damping}: the damping acts through the slew FMU's valve; it needs "
@@ -80,7 +83,7 @@ def cmd_simulate(args) -> int:
             raise BadInput(str(exc)) from None
     ds = _load_datasheet(args.datasheet)
     log = _load_log(args.log)
-    if controller is None:
+    if controller is None and not args.operator_valve:
         result = replay(ds, log, options)
     else:
         from grabtwin.assist.closed_loop import replay_controlled
@@ -95,7 +98,9 @@ def cmd_simulate(args) -> int:
         f"datasheet: {args.datasheet}",
         f"replayed log: {args.log}",
         *((f"slew valve: the log's valve_slew through the damping controller of {args.damping}",)
-          if controller is not None else ()),
+          if controller is not None else
+          ("slew valve: the log's valve_slew, nothing closing a loop on the slew angle",)
+          if args.operator_valve else ()),
     )
     write_log(args.out, result.columns, comments=comments)
     print(f"wrote {args.out}: {len(result.columns['time'])} samples, "
@@ -139,6 +144,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--damping", type=Path, default=None, metavar="FILE",
                    help="a damping file (grabtwin tune's DIR/damping.toml): the swing damping controller on the "
                         "slew valve, the log's valve_slew as the operator's intent (needs --hydraulics full)")
+    p.add_argument("--operator-valve", action="store_true",
+                   help="the log's valve_slew on the slew valve and nothing closing a loop on the slew angle, "
+                        "as the machine runs: the carriage's slew, stop and small turns are the twin's own, "
+                        "not the log's (needs --hydraulics full; --damping adds its controller to it)")
     p.set_defaults(func=cmd_simulate)
 
     # Commands that live with their subsystem register themselves.

@@ -108,3 +108,31 @@ def test_on_the_operators_valve_the_carriage_and_its_decay_are_the_twins_own():
     assert -5.0 < end_deg < -1.0, end_deg
     turns, recorded_turns = np.std(sim["slew_angle"][inside]), np.std(rec.log["slew_angle"][inside])
     assert 0.5 < turns / recorded_turns < 2.0, (turns, recorded_turns)
+
+
+def test_simulate_on_the_operators_valve(tmp_path):
+    """``grabtwin simulate --hydraulics full --operator-valve``: the written
+    valve is the log's, the slew the twin's own (3.1 deg short of the
+    recorded one on the ballpark datasheet, as replay_controlled without a
+    controller above); refused without the full twin, by the option's name."""
+    import subprocess
+    import sys
+
+    from grabtwin.io.machine_log import read_log
+
+    sheet = SAMPLE_DIR / "sample-01-slew90-L05.toml"
+    log = sheet.with_suffix(".csv")
+    cli = [sys.executable, "-m", "grabtwin.cli", "simulate", str(sheet), str(log), "--backend", "mujoco"]
+    out = tmp_path / "operator.csv"
+    done = subprocess.run([*cli, "--out", str(out), "--hydraulics", "full", "--operator-valve"],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    sim, recorded = read_log(out), read_log(log)
+    assert np.allclose(sim["valve_slew"], recorded["valve_slew"], rtol=0.0, atol=1e-6)
+    end_deg = np.degrees(sim["slew_angle"][-1] - recorded["slew_angle"][-1])
+    assert -5.0 < end_deg < -1.0, end_deg
+    assert any("nothing closing a loop on the slew angle" in c for c in sim.comments)
+    refused = subprocess.run([*cli, "--out", str(tmp_path / "x.csv"), "--operator-valve"],
+                             capture_output=True, text=True, timeout=120)
+    assert refused.returncode == 2 and "--operator-valve" in refused.stderr and "--hydraulics full" in refused.stderr
+    assert not (tmp_path / "x.csv").exists()
