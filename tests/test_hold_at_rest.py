@@ -43,7 +43,7 @@ def test_a_segment_that_is_not_inside_the_log_is_refused_by_name(segment):
         hold_at_rest(log, segment)
 
 
-def test_the_decay_a_tracked_replay_shows_is_the_logs_and_held_the_twin_is_passive():
+def test_the_decay_a_tracked_replay_shows_is_the_logs_and_held_the_swing_hardly_decays():
     """With the ideal drives a replay's carriage follows the recorded one's
     small turns after the stop (0.33 mrad RMS on sample-01), which the real
     swing made, so the twin's swing decays as the machine's: tangential
@@ -53,8 +53,9 @@ def test_the_decay_a_tracked_replay_shows_is_the_logs_and_held_the_twin_is_passi
     RMS the tracking PD still lets the carriage turn, and the two directions
     trade a little energy through the swing's nonlinearity. The bounds: 0.7x
     the recorded ratio tracked (measured 0.83x); held, 5 % of it and 2e-4
-    either way (measured 2.3 % and 1.5e-4), far below the 2e-3 a pumped or
-    borrowed decay shows; the carriage within 0.1 mrad RMS."""
+    either way (measured 2.3 % and 1.5e-4), an order below a borrowed decay
+    (0.0053 here) or a pumped one (-0.003 ... -0.008, issue #12); the
+    carriage within 0.1 mrad RMS."""
     ds, _ = sample("sample-01-slew90-L05")
     fit = with_values(ds, FIT_01)
     objective = ReplayObjective(fit, (str(SAMPLE_DIR / "sample-01-slew90-L05.csv"),), ReplayOptions(backend="mujoco"),
