@@ -80,42 +80,19 @@ def test_the_decay_a_tracked_replay_shows_is_the_logs_and_held_the_swing_hardly_
     assert np.std(sim["slew_angle"][inside]) < 1e-4
 
 
-def test_on_the_operators_valve_the_carriage_and_its_decay_are_the_twins_own():
-    """The full twin with the log's valve_slew on its slew valve and nothing
-    else (replay_controlled without a controller): the carriage's slew, its
-    stop and its small turns under the swing are the twin's, not the log's,
-    and so is the swing's decay. On sample-01's ballpark datasheet the slew
-    ends 3.1 deg short of the recorded one (the datasheet's valve), the
-    carriage then turns 0.41 mrad RMS (recorded 0.33) and the tangential
-    swing decays at 1.21x the recorded damping ratio, where the tracked
-    replay of the same twin shows 0.38x: issue #12's 25 % holds here. The
-    radial swing decays too (+0.0037): nothing on the slew valve pumps it."""
-    from grabtwin.assist.closed_loop import replay_controlled
-
-    ds, _ = sample("sample-01-slew90-L05")
-    options = ReplayOptions(backend="mujoco", hydraulics="full")
-    objective = ReplayObjective(ds, (str(SAMPLE_DIR / "sample-01-slew90-L05.csv"),), options,
-                                terms=("fid", "gain", "decay"))
-    rec = objective.recorded()[0]
-    sim = replay_controlled(ds, rec.log, None, options).columns
-    assert np.array_equal(sim["valve_slew"], rec.log["valve_slew"])
-    rows = objective.score(sim, rec)[1].rows()
-    tangential, radial = rows["tangential"], rows["radial"]
-    assert tangential["zeta_sim"] / tangential["zeta_real"] == pytest.approx(1.0, abs=0.25)
-    assert radial["zeta_sim"] > 0.0
-    t = sim["time"]
-    inside = (t >= rec.segment[0]) & (t <= rec.segment[1])
-    end_deg = np.degrees(sim["slew_angle"][inside][0] - rec.log["slew_angle"][inside][0])
-    assert -5.0 < end_deg < -1.0, end_deg
-    turns, recorded_turns = np.std(sim["slew_angle"][inside]), np.std(rec.log["slew_angle"][inside])
-    assert 0.5 < turns / recorded_turns < 2.0, (turns, recorded_turns)
-
-
-def test_simulate_on_the_operators_valve(tmp_path):
-    """``grabtwin simulate --hydraulics full --operator-valve``: the written
-    valve is the log's, the slew the twin's own (3.1 deg short of the
-    recorded one on the ballpark datasheet, as replay_controlled without a
-    controller above); refused without the full twin, by the option's name."""
+def test_on_the_operators_valve_the_carriage_and_its_decay_are_the_twins_own(tmp_path):
+    """``grabtwin simulate --hydraulics full --operator-valve`` (replay_controlled
+    without a controller): the full twin with the log's valve_slew on its
+    slew valve and nothing else. The written valve is the log's; the
+    carriage's slew, its stop and its small turns under the swing are the
+    twin's, not the log's, and so is the swing's decay. On sample-01's
+    ballpark datasheet the slew ends 3.1 deg short of the recorded one (the
+    datasheet's valve), the carriage then turns 0.41 mrad RMS (recorded
+    0.33) and the tangential swing decays at 1.21x the recorded damping
+    ratio, where the tracked replay of the same twin shows 0.38x: issue
+    #12's 25 % holds here. The radial swing decays too (+0.0037): nothing on
+    the slew valve pumps it. Refused without the full twin, by the option's
+    name."""
     import subprocess
     import sys
 
@@ -128,11 +105,24 @@ def test_simulate_on_the_operators_valve(tmp_path):
     done = subprocess.run([*cli, "--out", str(out), "--hydraulics", "full", "--operator-valve"],
                           capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
-    sim, recorded = read_log(out), read_log(log)
-    assert np.allclose(sim["valve_slew"], recorded["valve_slew"], rtol=0.0, atol=1e-6)
-    end_deg = np.degrees(sim["slew_angle"][-1] - recorded["slew_angle"][-1])
-    assert -5.0 < end_deg < -1.0, end_deg
+    sim = read_log(out)
     assert any("nothing closing a loop on the slew angle" in c for c in sim.comments)
+    ds, _ = sample("sample-01-slew90-L05")
+    objective = ReplayObjective(ds, (str(log),), ReplayOptions(backend="mujoco", hydraulics="full"),
+                                terms=("fid", "gain", "decay"))
+    rec = objective.recorded()[0]
+    assert np.allclose(sim["valve_slew"], rec.log["valve_slew"], rtol=0.0, atol=1e-6)
+    rows = objective.score(dict(sim.columns), rec)[1].rows()
+    tangential, radial = rows["tangential"], rows["radial"]
+    assert tangential["zeta_sim"] / tangential["zeta_real"] == pytest.approx(1.0, abs=0.25)
+    assert radial["zeta_sim"] > 0.0
+    t = sim.time
+    inside = (t >= rec.segment[0]) & (t <= rec.segment[1])
+    end_deg = np.degrees(sim["slew_angle"][inside][0] - rec.log["slew_angle"][inside][0])
+    assert -5.0 < end_deg < -1.0, end_deg
+    assert -5.0 < np.degrees(sim["slew_angle"][-1] - rec.log["slew_angle"][-1]) < -1.0
+    turns, recorded_turns = np.std(sim["slew_angle"][inside]), np.std(rec.log["slew_angle"][inside])
+    assert 0.5 < turns / recorded_turns < 2.0, (turns, recorded_turns)
     refused = subprocess.run([*cli, "--out", str(tmp_path / "x.csv"), "--operator-valve"],
                              capture_output=True, text=True, timeout=120)
     assert refused.returncode == 2 and "--operator-valve" in refused.stderr and "--hydraulics full" in refused.stderr
